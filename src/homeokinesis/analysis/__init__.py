@@ -1,0 +1,1 @@
+"""Behaviour metrics and plots, computed from files on disk."""

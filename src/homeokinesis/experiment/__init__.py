@@ -1,0 +1,1 @@
+"""The experiment: the one hot loop, scenarios, run directories and logs."""

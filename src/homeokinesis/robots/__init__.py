@@ -1,0 +1,1 @@
+"""Robots: MuJoCo bodies built with MjSpec. They own every simulator detail."""

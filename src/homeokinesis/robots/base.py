@@ -1,0 +1,51 @@
+"""The contract between a robot and the experiment runner.
+
+A robot adds its bodies to a shared :class:`mujoco.MjSpec` (several robots may live in
+one world), then, after the world is compiled, resolves every name it needs to indices
+once (:meth:`Robot.bind`). In the hot loop it only copies numbers between MuJoCo's
+``data`` and preallocated arrays. Controllers never see any of this: they get sensor
+vectors and return motor vectors in [-1, 1].
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import mujoco
+import numpy as np
+
+
+class Robot(ABC):
+    """One agent's body in a MuJoCo world.
+
+    Attributes:
+        prefix: name prefix of every element this robot adds (unique per world).
+        n_sensors: length of the sensor vector given to the controller.
+        n_motors: length of the motor vector the controller returns.
+        observable_names: names of the robot observables logged each step.
+    """
+
+    prefix: str
+    n_sensors: int
+    n_motors: int
+    observable_names: tuple[str, ...]
+
+    @abstractmethod
+    def attach(self, spec: mujoco.MjSpec) -> None:
+        """Add this robot's bodies, joints, actuators and sensors to ``spec``."""
+
+    @abstractmethod
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Resolve every element name to its index in the compiled ``model``."""
+
+    @abstractmethod
+    def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write the sensor vector, ``out: (n_sensors,)``, from the current state."""
+
+    @abstractmethod
+    def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
+        """Apply the motor vector ``y: (n_motors,)`` in [-1, 1] to ``data.ctrl``."""
+
+    @abstractmethod
+    def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write the logged observables, ``out: (len(observable_names),)``."""
