@@ -1,0 +1,348 @@
+"""The snake of Der, Hesse and Martius (2006), Section 4: a chain of capsules on a plane.
+
+``n_segments`` capsules (1 m long, radius 0.1 m) are chained by hinge joints; the first
+segment carries a free joint. Each hinge DOF is one sensorimotor channel:
+
+* motor ``y_i`` in [-1, 1] is a desired angular velocity ``y_i * max_speed`` (rad/s),
+  tracked by a MuJoCo velocity servo, torque ``clip(kv * (y_i max_speed - qdot_i),
+  +-max_force)``;
+* sensor ``x_i = qdot_i / max_speed``, the measured angular velocity in the same units,
+  so that with a good servo ``x_{t+1} ~ a * y_t`` with ``a`` close to 1 (a ``jointvel``
+  sensor per hinge is in the model too).
+
+The controller knows nothing else about the body (paper, Figure 4). The logged
+observables are the segment centres, the snake's centre and the highest and lowest
+segment centre heights (paper, Figure 8: 0.1 m lying, 0.5 m upright).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from homeokinesis.errors import ConfigError, ModelError
+from homeokinesis.robots.base import Robot
+
+_AXES = {"pitch": (0.0, 1.0, 0.0), "yaw": (0.0, 0.0, 1.0)}
+_JOINT_AXES_CHOICES = ("alternating", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class SnakeConfig:
+    """Geometry, servos and start pose of one snake; validated on construction.
+
+    The defaults make a 6 kg, 6 m snake whose velocity servos track a step command within
+    a few 10 ms steps and whose pitch joints can lift one to three segments.
+    """
+
+    n_segments: int = field(default=6, metadata={"help": "number of capsule segments (paper: 6)"})
+    segment_length: float = field(
+        default=1.0, metadata={"help": "length of one capsule, end to end, m (paper: 1)"}
+    )
+    radius: float = field(
+        default=0.1, metadata={"help": "capsule radius, m (paper: centre 0.1 m above ground)"}
+    )
+    # 1 kg per segment keeps torques in a plain range (lifting one segment at the end
+    # joint takes m g L/2 = 4.9 N m) and inertias large enough for the servo to be stable.
+    segment_mass: float = field(default=1.0, metadata={"help": "mass of one segment, kg"})
+    joint_axes: str = field(
+        default="alternating",
+        metadata={
+            "help": "hinge axes for dof=1: 'alternating' (pitch, yaw, pitch, ...), "
+            "'pitch' (all lift) or 'yaw' (all bend in the plane); ignored for dof=2"
+        },
+    )
+    dof: int = field(
+        default=1, metadata={"help": "hinges per joint: 1, or 2 (pitch and yaw at the same point)"}
+    )
+    joint_range: float = field(
+        default=math.pi / 4, metadata={"help": "joint limit, +- rad from straight"}
+    )
+    # 5 rad/s sweeps the whole +-pi/4 range in about 0.3 s (30 control steps of 10 ms):
+    # fast enough for crawling and jumping at 1-2 Hz, slow enough to resolve per step.
+    max_speed: float = field(
+        default=5.0, metadata={"help": "desired angular velocity at motor value 1, rad/s"}
+    )
+    # The servo and the 10 ms physics step have to be tuned together. While the torque
+    # is below max_force, implicitfast integrates the servo implicitly and any kv is
+    # stable; once it saturates the step is explicit and the joint chatters between
+    # +-max_force if kv * dt > 2 I, I being the smallest effective inertia a hinge sees
+    # (0.05 kg m^2 for an all-pitch chain, 0.11 for the end joints of the alternating
+    # one, without armature). kv = 50 with armature 0.2 keeps kv * dt / I below ~1.8 in
+    # every chain; in free fall (no contacts) the fitted one-step response
+    # x_{t+1} = a y_t + b x_t has a = 0.9 at the end joints and 0.5 at the inner ones,
+    # whose load is heavier.
+    kv: float = field(default=50.0, metadata={"help": "velocity servo gain, N m s/rad"})
+    # 60 N m lifts two segments held out straight (2 kg at 1 m: 19.6 N m) easily and holds
+    # half the snake (3 kg at 1.5 m: 44 N m) out, or raises the middle joint into a
+    # tent: enough to sit up; whole-body jumps still need momentum.
+    max_force: float = field(default=60.0, metadata={"help": "servo torque limit, N m"})
+    # Passive damping only regularises the hinge; the servo dominates (steady state
+    # qdot = kv / (kv + damping) * command, 99.8 %).
+    joint_damping: float = field(default=0.1, metadata={"help": "passive joint damping, N m s/rad"})
+    # 0.2 kg m^2, the reflected rotor inertia of a geared servo (e.g. ratio 100 on a
+    # 2e-5 kg m^2 rotor); it keeps the saturated servo from chattering (see kv).
+    joint_armature: float = field(
+        default=0.2, metadata={"help": "rotor inertia added to each hinge, kg m^2"}
+    )
+    friction: float = field(
+        default=1.0,
+        metadata={"help": "sliding friction of the segments (snake-snake; the floor's wins there)"},
+    )
+    start_pos: tuple[float, float] = field(
+        default=(-3.0, 0.0), metadata={"help": "start position of the snake's centre (x, y), m"}
+    )
+    start_yaw: float = field(
+        default=0.0, metadata={"help": "start heading, rad; 0: the snake lies along +x"}
+    )
+    start_gap: float = field(
+        default=0.002, metadata={"help": "start height of the capsules above the floor, m"}
+    )
+    rgba: tuple[float, float, float, float] = field(
+        default=(0.2, 0.6, 0.3, 1.0), metadata={"help": "segment colour, RGBA in [0, 1]"}
+    )
+
+    def __post_init__(self) -> None:
+        if self.n_segments < 2:
+            raise ConfigError(f"n_segments must be >= 2, got {self.n_segments}")
+        if not self.radius > 0:
+            raise ConfigError(f"radius must be > 0 m, got {self.radius}")
+        if not self.segment_length > 2 * self.radius:
+            raise ConfigError(
+                f"segment_length must exceed 2 * radius = {2 * self.radius} m, "
+                f"got {self.segment_length}"
+            )
+        if self.joint_axes not in _JOINT_AXES_CHOICES:
+            raise ConfigError(
+                f"joint_axes must be one of {_JOINT_AXES_CHOICES}, got {self.joint_axes!r}"
+            )
+        if self.dof not in (1, 2):
+            raise ConfigError(f"dof must be 1 or 2, got {self.dof}")
+        if not 0 < self.joint_range <= math.pi:
+            raise ConfigError(f"joint_range must be in (0, pi] rad, got {self.joint_range}")
+        for name in ("segment_mass", "max_speed", "kv", "max_force"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"{name} must be > 0, got {value}")
+        for name in ("joint_damping", "joint_armature", "friction", "start_gap"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be >= 0, got {value}")
+        if len(self.start_pos) != 2 or not all(math.isfinite(v) for v in self.start_pos):
+            raise ConfigError(f"start_pos must be (x, y) in m, got {self.start_pos}")
+        if len(self.rgba) != 4 or not all(0 <= v <= 1 for v in self.rgba):
+            raise ConfigError(f"rgba must be 4 numbers in [0, 1], got {self.rgba}")
+
+    @property
+    def channel_axes(self) -> tuple[tuple[int, str], ...]:
+        """``(joint index, axis name)`` of every hinge, in channel order."""
+        n_joints = self.n_segments - 1
+        if self.dof == 2:
+            return tuple((j, axis) for j in range(n_joints) for axis in ("pitch", "yaw"))
+        if self.joint_axes == "alternating":
+            return tuple((j, ("pitch", "yaw")[j % 2]) for j in range(n_joints))
+        return tuple((j, self.joint_axes) for j in range(n_joints))
+
+
+class Snake(Robot):
+    """A chain of capsules driven by velocity servos, sensing its joint velocities.
+
+    Element names (with ``prefix="snake0"``): bodies ``snake0/seg{i}``, geoms
+    ``snake0/seg{i}_geom``, the free joint ``snake0/root``, hinges ``snake0/j{k}_{axis}``,
+    actuators ``snake0/act_j{k}_{axis}`` and sensors ``snake0/vel_j{k}_{axis}``, where
+    ``k`` is the joint between segments ``k`` and ``k + 1`` and ``axis`` is ``pitch``
+    (horizontal, lifts) or ``yaw`` (vertical, bends in the plane).
+
+    Attributes:
+        config: the snake's configuration.
+        joint_names: hinge names without the prefix, in channel order, e.g. ``j0_pitch``.
+        segment_body_ids: ``(n_segments,)`` body ids, set by :meth:`bind`.
+        qpos_slice: this snake's entries of ``data.qpos`` (free joint first), set by
+            :meth:`bind`.
+        qvel_slice: this snake's entries of ``data.qvel``, set by :meth:`bind`.
+        hinge_dof_adr: ``(n_motors,)`` dof address of each hinge, in channel order.
+        sensor_slice: the ``jointvel`` sensors' entries of ``data.sensordata`` (rad/s,
+            current after ``mj_forward``), set by :meth:`bind`.
+    """
+
+    def __init__(self, config: SnakeConfig | None = None, *, prefix: str = "snake0") -> None:
+        if not prefix or "/" in prefix:
+            raise ConfigError(f"prefix must be a non-empty name without '/', got {prefix!r}")
+        self.config = config if config is not None else SnakeConfig()
+        self.prefix = prefix
+        axes = self.config.channel_axes
+        self.joint_names = tuple(f"j{j}_{axis}" for j, axis in axes)
+        self.n_sensors = len(axes)
+        self.n_motors = len(axes)
+        n = self.config.n_segments
+        self.observable_names = (
+            *(f"seg{i}_{c}" for i in range(n) for c in "xyz"),
+            "center_x",
+            "center_y",
+            "center_z",
+            "altitude_max",
+            "altitude_min",
+        )
+        self.segment_body_ids: np.ndarray | None = None
+        self.qpos_slice: slice | None = None
+        self.qvel_slice: slice | None = None
+        self.hinge_dof_adr: np.ndarray | None = None
+        self.sensor_slice: slice | None = None
+        self._hinge_dof_slice: slice | None = None
+        self._ctrl_slice: slice | None = None
+        self._xpos_slice: slice | None = None
+        self._mean_weights = np.full(n, 1.0 / n)
+
+    def _name(self, local: str) -> str:
+        return f"{self.prefix}/{local}"
+
+    def attach(self, spec: mujoco.MjSpec) -> None:
+        """Add the segments, hinges, servos and velocity sensors to ``spec``.
+
+        Each segment body's origin is its capsule's centre, so ``data.xpos`` of a
+        segment body is the segment centre.
+        """
+        cfg = self.config
+        half_cyl = cfg.segment_length / 2 - cfg.radius  # capsule half-length without caps
+        # A bare MjSpec reads angles in degrees (the MJCF default); honour its setting.
+        to_spec_angle = math.degrees(1.0) if spec.compiler.degree else 1.0
+
+        seg_class = spec.add_default(self._name("segment"), spec.default)
+        seg_class.geom.type = mujoco.mjtGeom.mjGEOM_CAPSULE
+        seg_class.geom.size = [cfg.radius, half_cyl, 0.0]
+        seg_class.geom.mass = cfg.segment_mass
+        seg_class.geom.friction = [cfg.friction, 0.005, 0.0001]
+        seg_class.geom.rgba = list(cfg.rgba)
+        seg_class.joint.type = mujoco.mjtJoint.mjJNT_HINGE
+        seg_class.joint.limited = mujoco.mjtLimited.mjLIMITED_TRUE
+        seg_class.joint.range = [-cfg.joint_range * to_spec_angle, cfg.joint_range * to_spec_angle]
+        seg_class.joint.damping = [cfg.joint_damping, 0.0, 0.0]
+        seg_class.joint.armature = cfg.joint_armature
+        seg_class.actuator.set_to_velocity(kv=cfg.kv)
+        seg_class.actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        seg_class.actuator.ctrlrange = [-cfg.max_speed, cfg.max_speed]
+        seg_class.actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
+        seg_class.actuator.forcerange = [-cfg.max_force, cfg.max_force]
+
+        # Segment i's centre, in the snake's own frame, is at x = (i - (n - 1) / 2) L;
+        # the root segment is placed in the world, every other one relative to its parent.
+        yaw = cfg.start_yaw
+        x0 = -(cfg.n_segments - 1) / 2 * cfg.segment_length
+        root_pos = [
+            cfg.start_pos[0] + x0 * math.cos(yaw),
+            cfg.start_pos[1] + x0 * math.sin(yaw),
+            cfg.radius + cfg.start_gap,
+        ]
+        capsule_axis = [math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0]  # capsule z onto x
+        axes_of_joint: dict[int, list[str]] = {}
+        for j, axis in cfg.channel_axes:
+            axes_of_joint.setdefault(j, []).append(axis)
+
+        body = spec.worldbody.add_body(
+            name=self._name("seg0"),
+            childclass=seg_class.name,
+            pos=root_pos,
+            euler=[0.0, 0.0, yaw * to_spec_angle],
+        )
+        body.add_freejoint(name=self._name("root"))
+        body.add_geom(name=self._name("seg0_geom"), quat=capsule_axis)
+        for i in range(1, cfg.n_segments):
+            body = body.add_body(name=self._name(f"seg{i}"), pos=[cfg.segment_length, 0, 0])
+            for axis in axes_of_joint[i - 1]:
+                body.add_joint(
+                    name=self._name(f"j{i - 1}_{axis}"),
+                    pos=[-cfg.segment_length / 2, 0.0, 0.0],
+                    axis=list(_AXES[axis]),
+                )
+            body.add_geom(name=self._name(f"seg{i}_geom"), quat=capsule_axis)
+
+        for local in self.joint_names:
+            spec.add_actuator(
+                seg_class,
+                name=self._name(f"act_{local}"),
+                target=self._name(local),
+                trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            )
+        for local in self.joint_names:
+            spec.add_sensor(
+                name=self._name(f"vel_{local}"),
+                type=mujoco.mjtSensor.mjSENS_JOINTVEL,
+                objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                objname=self._name(local),
+            )
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Resolve names to contiguous index ranges of the compiled ``model``.
+
+        Raises:
+            ModelError: an element is missing, or this snake's sensors, actuators or
+                segment bodies do not occupy a contiguous range (they always do when
+                added by :meth:`attach`).
+        """
+        cfg = self.config
+
+        def ids(obj: mujoco.mjtObj, names: list[str]) -> np.ndarray:
+            out = np.array([mujoco.mj_name2id(model, obj, self._name(n)) for n in names])
+            if (out < 0).any():
+                missing = [n for n, i in zip(names, out, strict=True) if i < 0]
+                raise ModelError(f"snake {self.prefix!r}: model lacks {obj.name} {missing}")
+            return out
+
+        body_ids = ids(mujoco.mjtObj.mjOBJ_BODY, [f"seg{i}" for i in range(cfg.n_segments)])
+        act_ids = ids(mujoco.mjtObj.mjOBJ_ACTUATOR, [f"act_{n}" for n in self.joint_names])
+        sens_ids = ids(mujoco.mjtObj.mjOBJ_SENSOR, [f"vel_{n}" for n in self.joint_names])
+        joint_ids = ids(mujoco.mjtObj.mjOBJ_JOINT, ["root", *self.joint_names])
+        sens_adr = model.sensor_adr[sens_ids]
+
+        self.segment_body_ids = body_ids
+        self._xpos_slice = _as_slice(body_ids, "segment bodies", self.prefix)
+        self._ctrl_slice = _as_slice(act_ids, "actuators", self.prefix)
+        self.sensor_slice = _as_slice(sens_adr, "sensor addresses", self.prefix)
+        qpos_adr = model.jnt_qposadr[joint_ids]
+        dof_adr = model.jnt_dofadr[joint_ids]
+        # free joint: 7 qpos, 6 dofs; every hinge: 1 and 1
+        self.qpos_slice = slice(int(qpos_adr[0]), int(qpos_adr[-1]) + 1)
+        self.qvel_slice = slice(int(dof_adr[0]), int(dof_adr[-1]) + 1)
+        self.hinge_dof_adr = dof_adr[1:]
+        self._hinge_dof_slice = _as_slice(self.hinge_dof_adr, "hinge dofs", self.prefix)
+        if self.qpos_slice.stop - self.qpos_slice.start != 7 + self.n_motors:
+            raise ModelError(f"snake {self.prefix!r}: qpos entries are not contiguous")
+
+    def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write ``out: (n_sensors,)`` = joint angular velocities / max_speed.
+
+        The values are those of the ``jointvel`` sensors, but read from ``data.qvel``:
+        ``mj_step`` evaluates sensors before it integrates, so after a step
+        ``data.sensordata`` still holds the velocities of one physics step earlier,
+        which would hide the response to the last motor command from the controller.
+        """
+        np.divide(data.qvel[self._hinge_dof_slice], self.config.max_speed, out=out)
+
+    def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
+        """Set the servo targets to ``y * max_speed`` rad/s, ``y: (n_motors,)``.
+
+        MuJoCo clamps the targets to +-max_speed, i.e. ``y`` to [-1, 1].
+        """
+        np.multiply(y, self.config.max_speed, out=data.ctrl[self._ctrl_slice])
+
+    def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write ``out: (3 n_segments + 5,)``: segment centres, centre, max/min altitude, m."""
+        n3 = 3 * self.config.n_segments
+        centres = data.xpos[self._xpos_slice]  # (n_segments, 3), a view
+        out[:n3] = centres.reshape(-1)
+        np.matmul(self._mean_weights, centres, out=out[n3 : n3 + 3])
+        z = out[2:n3:3]
+        # builtins beat ndarray.max/min on a handful of numbers
+        out[n3 + 3] = max(z)
+        out[n3 + 4] = min(z)
+
+
+def _as_slice(indices: np.ndarray, what: str, prefix: str) -> slice:
+    """Return ``indices`` as a slice; they must be consecutive integers."""
+    start = int(indices[0])
+    if not np.array_equal(indices, np.arange(start, start + len(indices))):
+        raise ModelError(f"snake {prefix!r}: {what} are not contiguous: {indices.tolist()}")
+    return slice(start, start + len(indices))
