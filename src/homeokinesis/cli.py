@@ -3,14 +3,165 @@
 from __future__ import annotations
 
 import argparse
+import datetime as _dt
+import os
 import sys
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from homeokinesis.errors import HomeokinesisError
 
 
-def _demo(args: argparse.Namespace) -> int:
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _run_config(args: argparse.Namespace):
+    from homeokinesis.config import from_mapping, parse_value, replace_path, to_mapping
+    from homeokinesis.experiment.config import RunConfig, scenario
+    from homeokinesis.experiment.rundir import load_config_file
+
+    cfg = scenario(args.scenario)
+    if args.config:
+        cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), load_config_file(args.config)))
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise HomeokinesisError(f"--set needs key=value, got {item!r}")
+        cfg = replace_path(cfg, key.strip(), parse_value(value.strip()))
+    for key in ("steps", "seed"):
+        if getattr(args, key) is not None:
+            cfg = replace_path(cfg, key, getattr(args, key))
+    return cfg
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment import rundir
+
+    cfg = _run_config(args)
+    if args.view and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise HomeokinesisError(
+            "--view needs a display (DISPLAY or WAYLAND_DISPLAY is not set); run without "
+            "--view and render the run afterwards with `homeokinesis video DIR`"
+        )
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("runs") / f"{cfg.scenario}-seed{cfg.seed}-{stamp}"
+    sim = rundir.create(cfg, out)
+    print(f"run directory: {out}", file=sys.stderr)
+    if args.view:
+        _run_with_viewer(sim, cfg.steps)
+        rundir.finish(out)
+    else:
+        rundir.execute(sim, cfg.steps, progress=not args.quiet)
+    _summary(out)
+    if args.video and not sim.interrupted:
+        from homeokinesis.experiment.video import render_video
+
+        print("rendering video.mp4 ...", file=sys.stderr)
+        print(f"video: {render_video(out)}", file=sys.stderr)
+    return 130 if sim.interrupted else 0
+
+
+def _run_with_viewer(sim: Any, total: int) -> None:
+    """Step in short slices and show each in MuJoCo's passive viewer, in real time."""
+    import time
+
+    import mujoco.viewer
+
+    with mujoco.viewer.launch_passive(sim.model, sim.data) as viewer:
+        t0, s0 = time.perf_counter(), sim.step
+        while viewer.is_running() and sim.step < total and not sim.interrupted:
+            sim.run(min(sim.step + 2, total), final=False)
+            viewer.sync()
+            ahead = (sim.step - s0) * sim.cfg.control_interval - (time.perf_counter() - t0)
+            if ahead > 0:
+                time.sleep(ahead)
+    sim.run(sim.step, final=True)
+
+
+def _summary(run_dir: Path) -> None:
+    import json
+
+    metrics_path = run_dir / "metrics.json"
+    if not metrics_path.exists():
+        return
+    m = json.loads(metrics_path.read_text())
+    keys = [
+        "motion_onset_step",
+        "sit_up_count",
+        "jump_count",
+        "highest_segment_altitude_max",
+        "lowest_segment_altitude_max",
+        "center_path_length",
+        "center_area_covered",
+        "flip_fraction",
+        "saturation_fraction_max",
+    ]
+    shown = {k: m[k] for k in keys if k in m}
+    if shown:
+        width = max(len(k) for k in shown)
+        for k, v in shown.items():
+            print(f"  {k:<{width}}  {v:.4g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
+    print(f"metrics: {metrics_path}; plots: {run_dir / 'plots'}", file=sys.stderr)
+
+
+def _cmd_resume(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment import rundir
+
+    sim = rundir.resume(Path(args.dir), steps=args.steps)
+    print(f"resuming {args.dir} at step {sim.step} of {sim.cfg.steps}", file=sys.stderr)
+    rundir.execute(sim, sim.cfg.steps, progress=not args.quiet)
+    _summary(Path(args.dir))
+    return 130 if sim.interrupted else 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from homeokinesis.analysis.metrics import write_metrics
+    from homeokinesis.analysis.plots import make_plots
+
+    write_metrics(Path(args.dir))
+    for p in make_plots(Path(args.dir)):
+        print(p)
+    return 0
+
+
+def _cmd_video(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment.video import render_video
+
+    path = render_video(
+        Path(args.dir),
+        start=args.start,
+        seconds=args.seconds,
+        speed=args.speed,
+        fps=args.fps,
+        width=args.width,
+        height=args.height,
+    )
+    print(path)
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from homeokinesis.config import describe
+    from homeokinesis.experiment.config import ROBOTS, SCENARIOS, RunConfig
+
+    print("scenarios:")
+    for name, (_, text) in SCENARIOS.items():
+        print(f"  {name:<14} {text}")
+    print(f"robots: {', '.join(ROBOTS)}")
+    if args.settings:
+        print("\nsettings (use --set key=value; nested with dots, e.g. controller.eps_c=0.2):")
+        for name, typ, default, text in describe(RunConfig):
+            print(f"  {name:<18} {typ:<22} {default!s:<12} {text}")
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
     """The controller alone on a synthetic linear plant x' = 0.8 y + noise."""
     from homeokinesis import Homeokinetic
 
@@ -38,11 +189,53 @@ def build_parser() -> argparse.ArgumentParser:
         description="Self-organising robot control by the homeokinetic rule (Der et al. 2006).",
     )
     sub = p.add_subparsers(dest="command", required=True)
-    d = sub.add_parser("demo", help="the controller on a synthetic linear plant")
+
+    r = sub.add_parser("run", help="run a scenario and write a run directory")
+    r.add_argument("scenario", help="robot or scenario name (see `homeokinesis list`)")
+    r.add_argument("--steps", type=int, help="control steps (default: the scenario's)")
+    r.add_argument("--seed", type=int, help="seed of the run (default 0)")
+    r.add_argument("--out", help="run directory (default runs/SCENARIO-seedS-TIME)")
+    r.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="change a setting, e.g. controller.eps_c=0.2 (repeatable)",
+    )
+    r.add_argument("--config", help="a TOML file of settings (applied before --set)")
+    r.add_argument("--video", action="store_true", help="render video.mp4 at the end")
+    r.add_argument("--view", action="store_true", help="show the run live in MuJoCo's viewer")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=_cmd_run)
+
+    s = sub.add_parser("resume", help="continue a run from its last checkpoint")
+    s.add_argument("dir")
+    s.add_argument("--steps", type=int, help="new total number of steps (to extend a run)")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=_cmd_resume)
+
+    pl = sub.add_parser("plot", help="(re)compute metrics.json and the plots of a run")
+    pl.add_argument("dir")
+    pl.set_defaults(func=_cmd_plot)
+
+    v = sub.add_parser("video", help="render a video of a run from its logs")
+    v.add_argument("dir")
+    v.add_argument("--start", type=int, default=0, help="first control step shown")
+    v.add_argument("--seconds", type=float, default=60.0, help="simulated seconds shown")
+    v.add_argument("--speed", type=float, default=2.0, help="simulated seconds per video second")
+    v.add_argument("--fps", type=int, default=25)
+    v.add_argument("--width", type=int, default=640)
+    v.add_argument("--height", type=int, default=480)
+    v.set_defaults(func=_cmd_video)
+
+    li = sub.add_parser("list", help="list scenarios and robots")
+    li.add_argument("--settings", action="store_true", help="also list the run settings")
+    li.set_defaults(func=_cmd_list)
+
+    d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")
     d.add_argument("--steps", type=int, default=20000)
     d.add_argument("--seed", type=int, default=0)
     d.add_argument("--n", type=int, default=5, help="sensors = motors")
-    d.set_defaults(func=_demo)
+    d.set_defaults(func=_cmd_demo)
     return p
 
 

@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+import numba as nb
 import numpy as np
 
 from homeokinesis.config import param, validate
@@ -49,52 +50,78 @@ class WiringConfig:
         validate(self)
 
 
+@nb.njit(cache=True)
+def _coloured(u: np.ndarray, m: np.ndarray, root_tau: float, tau: float, s: float) -> None:
+    """In place: u[t] <- m_t, with m_t = m_{t-1} + sqrt(tau) s (2 u_t - 1) - tau m_{t-1}."""
+    for t in range(u.shape[0]):
+        for i in range(u.shape[1]):
+            m[i] = m[i] + root_tau * s * (2.0 * u[t, i] - 1.0) - tau * m[i]
+            u[t, i] = m[i]
+
+
 class Noise:
-    """A seeded noise source writing into a preallocated vector.
+    """A seeded noise source.
+
+    Noise is drawn in blocks of ``block`` steps (one generator call per block, not one
+    per step); the stream depends only on the seed, and :meth:`state` holds everything
+    needed to continue it bit for bit.
 
     Args:
         size: length of the noise vector.
         config: kind, strength and tau.
         rng: the generator to draw from (a child of the run's generator).
+        block: steps drawn at once.
     """
 
-    def __init__(self, size: int, config: NoiseConfig, rng: np.random.Generator) -> None:
+    def __init__(
+        self, size: int, config: NoiseConfig, rng: np.random.Generator, block: int = 256
+    ) -> None:
         self.config = config
         self.rng = rng
-        self.value = np.zeros(size)  # the last noise vector (coloured: its state m)
-        self._u = np.empty(size)
-        self._s = config.strength
-        self._kind = config.kind
-        self._root_tau = math.sqrt(config.tau)
+        self.size = size
+        self._block = np.zeros((block, size))
+        self._next = block  # row of the next sample; == block: draw a new block
+        self._m = np.zeros(size)  # coloured noise state after the current block
+
+    def _refill(self) -> None:
+        cfg, blk = self.config, self._block
+        if cfg.kind == "white-uniform":
+            self.rng.random(out=blk)
+            blk *= 2.0 * cfg.strength
+            blk -= cfg.strength
+        elif cfg.kind == "white-normal":
+            self.rng.standard_normal(out=blk)
+            blk *= cfg.strength
+        elif cfg.kind == "coloured-uniform":
+            self.rng.random(out=blk)
+            _coloured(blk, self._m, math.sqrt(cfg.tau), cfg.tau, cfg.strength)
+        else:
+            blk[:] = 0.0
+        self._next = 0
 
     def sample(self) -> np.ndarray:
-        """Draw the next noise vector into ``self.value`` and return it (no allocation)."""
-        kind, u, val = self._kind, self._u, self.value
-        if kind == "white-uniform":
-            self.rng.random(out=u)
-            np.multiply(u, 2.0 * self._s, out=val)
-            val -= self._s
-        elif kind == "white-normal":
-            self.rng.standard_normal(out=u)
-            np.multiply(u, self._s, out=val)
-        elif kind == "coloured-uniform":
-            self.rng.random(out=u)
-            tau = self.config.tau
-            # m += sqrt(tau) s (2u - 1) - tau m
-            u *= 2.0 * self._root_tau * self._s
-            u -= self._root_tau * self._s
-            val *= 1.0 - tau
-            val += u
-        return val
+        """The next noise vector, (size,): a view, valid until the next call."""
+        if self._next == len(self._block):
+            self._refill()
+        row = self._block[self._next]
+        self._next += 1
+        return row
 
     def state(self) -> dict[str, Any]:
         """Everything needed to continue the stream bit for bit."""
-        return {"rng": self.rng.bit_generator.state, "value": self.value.tolist()}
+        return {
+            "rng": self.rng.bit_generator.state,
+            "block": self._block.tolist(),
+            "next": self._next,
+            "m": self._m.tolist(),
+        }
 
     def set_state(self, state: dict[str, Any]) -> None:
         """Restore a state returned by :meth:`state`."""
         self.rng.bit_generator.state = state["rng"]
-        self.value[:] = state["value"]
+        self._block[:] = state["block"]
+        self._next = int(state["next"])
+        self._m[:] = state["m"]
 
 
 class Controller(Protocol):
@@ -103,7 +130,7 @@ class Controller(Protocol):
     n_sensors: int
     n_motors: int
 
-    def step(self, x: np.ndarray) -> np.ndarray: ...
+    def step(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray: ...
 
     def set_sent_motors(self, y_sent: np.ndarray) -> None: ...
 
@@ -130,15 +157,17 @@ class Wiring:
         self._has_sensor_noise = config.sensor_noise.kind != "none"
         self._has_motor_noise = config.motor_noise.kind != "none"
 
-    def step(self, x: np.ndarray, *, learn: bool = True) -> np.ndarray:
-        """Sensor vector x: (n_sensors,) -> motor vector sent: (n_motors,)."""
+    def step(
+        self, x: np.ndarray, *, learn: bool = True, out: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Sensor vector x: (n_sensors,) -> motor vector sent: (n_motors,), into ``out``."""
         if self._has_sensor_noise:
             np.add(x, self.sensor_noise.sample(), out=self._noisy_x)
             x = self._noisy_x
         ctrl = self.controller
-        y = ctrl.step(x) if learn else ctrl.step_no_learning(x)  # type: ignore[attr-defined]
+        y = ctrl.step(x, out) if learn else ctrl.step_no_learning(x, out)  # type: ignore[call-arg]
         if self._has_motor_noise:
-            y = y + self.motor_noise.sample()
+            y += self.motor_noise.sample()
             np.clip(y, -1.0, 1.0, out=y)
             ctrl.set_sent_motors(y)
         return y

@@ -226,30 +226,35 @@ class Homeokinetic:
                 "(set skip_nonfinite=True to hold the motors and skip such steps)"
             )
 
-    def step(self, x: np.ndarray) -> np.ndarray:
+    def step(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Learn from x_t, then return the motor values y_t.
 
         Args:
             x: (n_sensors,) sensor values at time t.
+            out: optional (n_motors,) float64 array to write y_t into (no allocation).
 
         Returns:
-            (n_motors,) motor values in (-1, 1), a new array.
+            (n_motors,) motor values in (-1, 1): ``out``, or a new array.
 
         Raises:
             SensorError: wrong shape, or NaN/Inf (unless skip_nonfinite); no state changed.
         """
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != self._xshape:
-            x = self._check(x)
-        status, y = K.step(self._buf, self._ist, self._par, x, True)
-        if status:
-            self._status(status, x)
-        return y
+        return self._step(x, out, True)
 
-    def step_no_learning(self, x: np.ndarray) -> np.ndarray:
+    def step_no_learning(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Like :meth:`step` but with C, h, A, b frozen; the histories still advance."""
+        return self._step(x, out, False)
+
+    def _step(self, x: Any, out: np.ndarray | None, learn: bool) -> np.ndarray:
         if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != self._xshape:
             x = self._check(x)
-        status, y = K.step(self._buf, self._ist, self._par, x, False)
+        if out is None:
+            status, y = K.step(self._buf, self._ist, self._par, x, learn)
+        else:
+            if out.shape != (self.n_motors,) or out.dtype != np.float64:
+                raise HomeokinesisError(f"out must be a float64 array of shape ({self.n_motors},)")
+            y = out
+            status = K.step_one(self._buf, self._ist, self._par, x, out, learn)
         if status:
             self._status(status, x)
         return y

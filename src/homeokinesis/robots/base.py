@@ -49,3 +49,18 @@ class Robot(ABC):
     @abstractmethod
     def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write the logged observables, ``out: (len(observable_names),)``."""
+
+    # The hot loop logs only the raw observables and derives the rest once per log chunk,
+    # vectorised over its rows; a robot with nothing to derive keeps these defaults.
+    @property
+    def n_raw_observables(self) -> int:
+        """How many leading observables :meth:`observe_raw` writes."""
+        return len(self.observable_names)
+
+    def observe_raw(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write the first ``n_raw_observables`` observables (the rest are derived)."""
+        self.observe(data, out)
+
+    def complete_observables(self, block: np.ndarray) -> None:
+        """Fill the derived observables of ``block: (rows, len(observable_names))`` in place."""
+        return  # nothing derived by default

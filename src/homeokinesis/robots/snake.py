@@ -194,7 +194,7 @@ class Snake(Robot):
         self._hinge_dof_slice: slice | None = None
         self._ctrl_slice: slice | None = None
         self._xpos_slice: slice | None = None
-        self._mean_weights = np.full(n, 1.0 / n)
+        self._data: mujoco.MjData | None = None
 
     def _name(self, local: str) -> str:
         return f"{self.prefix}/{local}"
@@ -298,6 +298,7 @@ class Snake(Robot):
         sens_adr = model.sensor_adr[sens_ids]
 
         self.segment_body_ids = body_ids
+        self._data = None  # views of an MjData are remade for this model
         self._xpos_slice = _as_slice(body_ids, "segment bodies", self.prefix)
         self._ctrl_slice = _as_slice(act_ids, "actuators", self.prefix)
         self.sensor_slice = _as_slice(sens_adr, "sensor addresses", self.prefix)
@@ -311,6 +312,15 @@ class Snake(Robot):
         if self.qpos_slice.stop - self.qpos_slice.start != 7 + self.n_motors:
             raise ModelError(f"snake {self.prefix!r}: qpos entries are not contiguous")
 
+    def _views(self, data: mujoco.MjData) -> None:
+        # MjData arrays never move, so views made once serve every later step; property
+        # access and slicing cost as much as the copy itself at this size.
+        self._data = data
+        self._qvel_hinges = data.qvel[self._hinge_dof_slice]
+        self._ctrl = data.ctrl[self._ctrl_slice]
+        self._centres = data.xpos[self._xpos_slice]  # (n_segments, 3)
+        self._centres_flat = self._centres.reshape(-1)
+
     def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write ``out: (n_sensors,)`` = joint angular velocities / max_speed.
 
@@ -319,25 +329,42 @@ class Snake(Robot):
         ``data.sensordata`` still holds the velocities of one physics step earlier,
         which would hide the response to the last motor command from the controller.
         """
-        np.divide(data.qvel[self._hinge_dof_slice], self.config.max_speed, out=out)
+        if data is not self._data:
+            self._views(data)
+        np.divide(self._qvel_hinges, self.config.max_speed, out=out)
 
     def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
         """Set the servo targets to ``y * max_speed`` rad/s, ``y: (n_motors,)``.
 
         MuJoCo clamps the targets to +-max_speed, i.e. ``y`` to [-1, 1].
         """
-        np.multiply(y, self.config.max_speed, out=data.ctrl[self._ctrl_slice])
+        if data is not self._data:
+            self._views(data)
+        np.multiply(y, self.config.max_speed, out=self._ctrl)
+
+    @property
+    def n_raw_observables(self) -> int:
+        """The segment centres (3 per segment) are observed; the rest is derived."""
+        return 3 * self.config.n_segments
+
+    def observe_raw(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write the segment centres, ``out[:3 n_segments]``, m (needs current kinematics)."""
+        if data is not self._data:
+            self._views(data)
+        out[: self._centres_flat.shape[0]] = self._centres_flat
+
+    def complete_observables(self, block: np.ndarray) -> None:
+        """Derive centre and max/min altitude of ``block: (rows, 3 n_segments + 5)``."""
+        n3 = 3 * self.config.n_segments
+        centres = block[:, :n3].reshape(len(block), self.config.n_segments, 3)
+        block[:, n3 : n3 + 3] = centres.mean(axis=1)
+        block[:, n3 + 3] = centres[:, :, 2].max(axis=1)
+        block[:, n3 + 4] = centres[:, :, 2].min(axis=1)
 
     def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write ``out: (3 n_segments + 5,)``: segment centres, centre, max/min altitude, m."""
-        n3 = 3 * self.config.n_segments
-        centres = data.xpos[self._xpos_slice]  # (n_segments, 3), a view
-        out[:n3] = centres.reshape(-1)
-        np.matmul(self._mean_weights, centres, out=out[n3 : n3 + 3])
-        z = out[2:n3:3]
-        # builtins beat ndarray.max/min on a handful of numbers
-        out[n3 + 3] = max(z)
-        out[n3 + 4] = min(z)
+        self.observe_raw(data, out)
+        self.complete_observables(out[None, :])
 
 
 def _as_slice(indices: np.ndarray, what: str, prefix: str) -> slice:

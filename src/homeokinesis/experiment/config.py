@@ -1,0 +1,210 @@
+"""The configuration of a run, and the named scenarios (``homeokinesis list``).
+
+A run is one world with one or more agents, each a robot with its own controller and
+wiring, stepped for ``steps`` control steps, with scripted events at given steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from homeokinesis.config import param, validate
+from homeokinesis.controllers import HomeokineticConfig
+from homeokinesis.errors import ConfigError
+from homeokinesis.robots.snake import SnakeConfig
+from homeokinesis.robots.world import Obstacle, WorldConfig
+from homeokinesis.wiring import NoiseConfig, WiringConfig
+
+ROBOTS = ("snake",)
+EVENT_KINDS = ("move_body", "set_param", "add_obstacle", "remove_obstacle", "move_obstacle")
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where one agent starts."""
+
+    prefix: str = param("snake0", "the agent's name; prefixes all its model elements")
+    pos: tuple[float, float] | None = param(
+        None, "start position of its centre (x, y), m; unset: the robot config's start_pos"
+    )
+    yaw: float | None = param(None, "start heading, rad; unset: the robot config's start_yaw")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if not self.prefix or "/" in self.prefix or "-" in self.prefix:
+            raise ConfigError(f"agent prefix must be a name without '/' or '-': {self.prefix!r}")
+
+
+@dataclass(frozen=True)
+class Event:
+    """A scripted change at a given control step (applied before that step's control).
+
+    Kinds and the fields each uses:
+    - ``move_body``: put agent ``agent`` at ``pos`` (x, y; its height kept) with heading
+      ``yaw``, at rest.
+    - ``set_param``: set controller setting ``target`` of agent ``agent`` (all agents if
+      empty) to ``value``.
+    - ``add_obstacle`` / ``move_obstacle``: a box ``target`` at ``pos`` (x, y, z) with
+      half-sizes ``size``; ``remove_obstacle``: take box ``target`` away.
+    """
+
+    step: int = param(0, "control step at which it happens", ge=0)
+    kind: str = param("set_param", "what happens", choices=EVENT_KINDS)
+    agent: str = param("", "the agent it concerns (move_body, set_param)")
+    target: str = param("", "the controller setting (set_param) or obstacle name")
+    value: float = param(0.0, "the new value (set_param)")
+    pos: tuple[float, ...] = param((0.0, 0.0, 0.0), "position, m: (x, y) or (x, y, z)")
+    yaw: float = param(0.0, "heading, rad (move_body)")
+    size: tuple[float, float, float] = param((0.1, 0.1, 0.1), "box half-sizes, m")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if self.kind in ("set_param", "add_obstacle", "move_obstacle", "remove_obstacle"):
+            if not self.target:
+                raise ConfigError(f"event {self.kind} at step {self.step} needs a target")
+        if self.kind == "move_body" and not self.agent:
+            raise ConfigError(f"event move_body at step {self.step} needs an agent")
+        if self.kind in ("add_obstacle", "move_obstacle") and len(self.pos) != 3:
+            raise ConfigError(f"event {self.kind} at step {self.step}: pos must be (x, y, z)")
+        if self.kind == "move_body" and len(self.pos) < 2:
+            raise ConfigError(f"event move_body at step {self.step}: pos must be (x, y)")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything that defines a run. Same config and seed: same run, bit for bit."""
+
+    scenario: str = param("snake", "the scenario this config was made from (informative)")
+    robot: str = param("snake", "the robot of every agent", choices=ROBOTS)
+    steps: int = param(200_000, "control steps to run", ge=1)
+    seed: int = param(0, "seed of the run's one random generator", ge=0)
+    control_interval: float = param(
+        0.01, "time between controller steps, s; an integer multiple of world.timestep", gt=0.0
+    )
+    log_every: int = param(1, "log signals every k-th control step", ge=1)
+    param_log_every: int = param(10, "log C, h, A, b every k-th control step", ge=1)
+    chunk_steps: int = param(10_000, "control steps per Parquet chunk file", ge=1)
+    checkpoint_every: int = param(50_000, "control steps between checkpoints", ge=1)
+    learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
+    world: WorldConfig = param(
+        default_factory=lambda: WorldConfig(timestep=0.002), help="physics and scenery"
+    )
+    snake: SnakeConfig = param(default_factory=SnakeConfig, help="the snake's body")
+    controller: HomeokineticConfig = param(
+        default_factory=HomeokineticConfig, help="the controller of every agent"
+    )
+    wiring: WiringConfig = param(
+        default_factory=WiringConfig, help="noise between robot and controller"
+    )
+    agents: tuple[Placement, ...] = param(
+        default_factory=lambda: (Placement(),), help="the agents and where they start"
+    )
+    events: tuple[Event, ...] = param(default_factory=tuple, help="scripted events")
+
+    def __post_init__(self) -> None:
+        validate(self)
+        ratio = self.control_interval / self.world.timestep
+        if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+            raise ConfigError(
+                f"control_interval = {self.control_interval} s must be an integer multiple of "
+                f"world.timestep = {self.world.timestep} s (ratio {ratio:.6g})"
+            )
+        if self.checkpoint_every % self.chunk_steps:
+            raise ConfigError(
+                f"checkpoint_every = {self.checkpoint_every} must be a multiple of "
+                f"chunk_steps = {self.chunk_steps} (checkpoints close a log chunk)"
+            )
+        for every in ("log_every", "param_log_every"):
+            if self.chunk_steps % getattr(self, every):
+                raise ConfigError(f"chunk_steps must be a multiple of {every}")
+        prefixes = [a.prefix for a in self.agents]
+        if not prefixes or len(set(prefixes)) != len(prefixes):
+            raise ConfigError(f"agents need distinct prefixes, got {prefixes}")
+        if any(a.pos is not None or a.yaw is not None for a in self.agents):
+            default = SnakeConfig()
+            if (self.snake.start_pos, self.snake.start_yaw) != (
+                default.start_pos,
+                default.start_yaw,
+            ):
+                raise ConfigError(
+                    "snake.start_pos/start_yaw would be overridden by agents[].pos/yaw; "
+                    "set the start in one place only"
+                )
+        obstacles = {o.name for o in self.world.obstacles}
+        for e in self.events:
+            if e.agent and e.agent not in prefixes:
+                raise ConfigError(
+                    f"event at step {e.step}: unknown agent {e.agent!r}; "
+                    f"agents: {', '.join(prefixes)}"
+                )
+            if e.kind in ("move_obstacle", "remove_obstacle") and e.target not in obstacles | {
+                x.target for x in self.events if x.kind == "add_obstacle"
+            }:
+                raise ConfigError(f"event at step {e.step}: no obstacle {e.target!r}")
+            if e.kind == "set_param":
+                if e.target not in {f.name for f in dataclasses.fields(HomeokineticConfig)}:
+                    valid = ", ".join(f.name for f in dataclasses.fields(HomeokineticConfig))
+                    raise ConfigError(
+                        f"event at step {e.step}: unknown controller setting {e.target!r}; "
+                        f"valid: {valid}"
+                    )
+
+    @property
+    def substeps(self) -> int:
+        """Physics steps per control step."""
+        return round(self.control_interval / self.world.timestep)
+
+
+def _snake() -> RunConfig:
+    # the paper's snake: 6 segments of 1 m on a plane, centre starting at (-3, 0) (Fig. 8);
+    # Section 4: A diagonal, C diagonal with very small random entries
+    return RunConfig(
+        scenario="snake",
+        controller=HomeokineticConfig(init="diagonal", init_c_scale=0.01),
+    )
+
+
+def _snake_cage() -> RunConfig:
+    # two snakes in a walled cage, each with its own controller (paper, Section 4)
+    base = _snake()
+    return dataclasses.replace(
+        base,
+        scenario="snake-cage",
+        world=dataclasses.replace(base.world, cage_half_size=5.0),
+        agents=(
+            Placement(prefix="snake0", pos=(0.0, -1.5), yaw=0.0),
+            Placement(prefix="snake1", pos=(0.0, 1.5), yaw=math.pi),
+        ),
+    )
+
+
+SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
+    "snake": (_snake, "the paper's snake (Sec. 4, Figs. 5-8) on a plane"),
+    "snake-cage": (_snake_cage, "two snakes in a walled cage, each with its own controller"),
+}
+
+
+def scenario(name: str) -> RunConfig:
+    """The default config of a named scenario.
+
+    Raises:
+        ConfigError: unknown name, listing the valid ones.
+    """
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
+    return SCENARIOS[name][0]()
+
+
+__all__ = [
+    "EVENT_KINDS",
+    "SCENARIOS",
+    "Event",
+    "NoiseConfig",
+    "Obstacle",
+    "Placement",
+    "RunConfig",
+    "scenario",
+]

@@ -1,0 +1,81 @@
+"""Chunked Parquet logging into preallocated buffers.
+
+A stream (``signals``, ``params``) has fixed columns. Each logged step fills one row
+of a preallocated (chunk_rows, n_columns) float64 buffer; a full or closed chunk is
+written as one Parquet file, atomically (temporary file, then rename), so a run killed
+at any moment leaves only complete, readable chunk files.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+INT_COLUMNS_PREFIXES = ("step", "contacts/")
+
+
+def chunk_name(stream: str, first_step: int) -> str:
+    """File name of the chunk whose first row is control step ``first_step``."""
+    return f"{stream}-{first_step:010d}.parquet"
+
+
+class ChunkWriter:
+    """Buffers rows of one stream and writes them as Parquet chunk files.
+
+    Args:
+        directory: the run's ``timeseries/`` folder.
+        stream: stream name, the prefix of its files.
+        columns: column names; ``step`` first.
+        chunk_rows: rows per full chunk.
+    """
+
+    def __init__(self, directory: Path, stream: str, columns: list[str], chunk_rows: int) -> None:
+        if columns[0] != "step":
+            raise ValueError("the first column of a stream is 'step'")
+        self.directory = Path(directory)
+        self.stream = stream
+        self.columns = columns
+        self.buffer = np.zeros((chunk_rows, len(columns)))
+        self.rows = 0
+        self._int_cols = [i for i, c in enumerate(columns) if c.startswith(INT_COLUMNS_PREFIXES)]
+
+    def next_row(self) -> np.ndarray:
+        """The next row to fill, (n_columns,), a view into the buffer."""
+        row = self.buffer[self.rows]
+        self.rows += 1
+        return row
+
+    @property
+    def full(self) -> bool:
+        """Whether the buffer holds a whole chunk."""
+        return self.rows == len(self.buffer)
+
+    def flush(self) -> Path | None:
+        """Write the buffered rows as one chunk file (atomically); None if empty."""
+        if self.rows == 0:
+            return None
+        data = self.buffer[: self.rows]
+        arrays = []
+        for i in range(len(self.columns)):
+            col = data[:, i]
+            arrays.append(pa.array(col.astype(np.int64) if i in self._int_cols else col.copy()))
+        table = pa.Table.from_arrays(arrays, names=self.columns)
+        path = self.directory / chunk_name(self.stream, int(data[0, 0]))
+        tmp = path.with_suffix(".parquet.tmp")
+        pq.write_table(table, tmp, compression="zstd")
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        self.rows = 0
+        return path
+
+    def discard_from(self, first_step: int) -> None:
+        """Remove chunk files starting at or after ``first_step`` (before a resume)."""
+        for f in self.directory.glob(f"{self.stream}-*.parquet*"):
+            stem = f.name.split("-", 1)[1].split(".", 1)[0]
+            if not stem.isdigit() or int(stem) >= first_step or f.name.endswith(".tmp"):
+                f.unlink()

@@ -1,0 +1,220 @@
+"""Run directories: create one, record provenance, run, resume.
+
+Layout and columns: docs/run-directory.md.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import platform
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from homeokinesis import __version__
+from homeokinesis.config import from_mapping, to_mapping
+from homeokinesis.errors import ConfigError, HomeokinesisError
+from homeokinesis.experiment.config import RunConfig
+from homeokinesis.experiment.runner import Simulation, latest_checkpoint, progress_printer
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "nan"
+        if math.isinf(v):
+            return "inf" if v > 0 else "-inf"
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(mapping: dict[str, Any]) -> str:
+    """Nested dicts (tables), lists of dicts (arrays of tables) and scalars as TOML."""
+    lines: list[str] = []
+
+    def table(d: dict[str, Any], path: list[str]) -> None:
+        # TOML has no null: an unset optional setting is left out and reads back as its
+        # default, which is None for every optional field
+        scalars = {
+            k: v
+            for k, v in d.items()
+            if v is not None and not _is_table(v) and not _is_table_array(v)
+        }
+        for k, v in scalars.items():
+            lines.append(f"{k} = {_toml_value(v)}")
+        for k, v in d.items():
+            if _is_table(v):
+                lines.append("")
+                lines.append(f"[{'.'.join([*path, k])}]")
+                table(v, [*path, k])
+        for k, v in d.items():
+            if _is_table_array(v):
+                for item in v:
+                    lines.append("")
+                    lines.append(f"[[{'.'.join([*path, k])}]]")
+                    table(item, [*path, k])
+
+    table(mapping, [])
+    return "\n".join(lines).lstrip("\n") + "\n"
+
+
+def _is_table(v: Any) -> bool:
+    return isinstance(v, dict)
+
+
+def _is_table_array(v: Any) -> bool:
+    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v)
+
+
+def load_config_file(path: Path) -> dict[str, Any]:
+    """A TOML config file as a mapping (validated later by RunConfig)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+
+
+def git_revision() -> str | None:
+    """The git revision of the package's source tree (with '-dirty'), if it is one."""
+    here = Path(__file__).resolve().parent
+    try:
+        rev = subprocess.run(
+            ["git", "-C", str(here), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "-C", str(here), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev + ("-dirty" if dirty else "")
+
+
+def _meta(cfg: RunConfig, sim: Simulation) -> dict[str, Any]:
+    return {
+        "homeokinesis": __version__,
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "git_revision": git_revision(),
+        "command": sys.argv,
+        "started": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
+        "scenario": cfg.scenario,
+        "steps": cfg.steps,
+        "seed": cfg.seed,
+        "control_interval": cfg.control_interval,
+        "timestep": cfg.world.timestep,
+        "log_every": cfg.log_every,
+        "param_log_every": cfg.param_log_every,
+        "agents": [
+            {
+                "prefix": a.prefix,
+                "robot": cfg.robot,
+                "n_sensors": a.robot.n_sensors,
+                "n_motors": a.robot.n_motors,
+                "channel_names": list(a.robot.joint_names),
+                "observable_names": list(a.robot.observable_names),
+            }
+            for a in sim.agents
+        ],
+        "signal_columns": sim.signal_columns,
+        "param_columns": sim.param_columns,
+    }
+
+
+def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:
+    """Make the run directory ``out`` with config, model and provenance; return the sim.
+
+    Raises:
+        HomeokinesisError: ``out`` already holds a run and ``overwrite`` is False.
+    """
+    out = Path(out)
+    if (out / "config.toml").exists() and not overwrite:
+        raise HomeokinesisError(
+            f"{out} already holds a run; choose another --out, or `homeokinesis resume {out}`"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    sim = Simulation(cfg, out)
+    (out / "config.toml").write_text(to_toml(to_mapping(cfg)))
+    (out / "model.xml").write_text(sim.model_xml())
+    (out / "meta.json").write_text(json.dumps(_meta(cfg, sim), indent=2))
+    return sim
+
+
+def read_config(run_dir: Path) -> RunConfig:
+    """The effective config stored in a run directory."""
+    path = Path(run_dir) / "config.toml"
+    if not path.exists():
+        raise HomeokinesisError(f"{run_dir} is not a run directory (no config.toml)")
+    return from_mapping(RunConfig, load_config_file(path))
+
+
+def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation:
+    """Run ``sim`` to step ``until`` with a progress bar; metrics and plots at the end."""
+    show = progress_printer(until, sim.step) if progress else None
+    sim.run(until, progress=show)
+    if sim.interrupted:
+        print(
+            f"\ninterrupted at step {sim.step}: logs and a checkpoint are written; "
+            f"continue with `homeokinesis resume {sim.run_dir}`",
+            file=sys.stderr,
+        )
+    finish(sim.run_dir)
+    return sim
+
+
+def finish(run_dir: Path) -> dict[str, Any]:
+    """Compute metrics.json and the plots from the files on disk."""
+    from homeokinesis.analysis.metrics import write_metrics
+    from homeokinesis.analysis.plots import make_plots
+
+    metrics = write_metrics(run_dir)
+    make_plots(run_dir)
+    return metrics
+
+
+def resume(run_dir: Path, *, steps: int | None = None) -> Simulation:
+    """Continue a run from its latest checkpoint, to ``steps`` (default: its config's)."""
+    run_dir = Path(run_dir)
+    cfg = read_config(run_dir)
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        raise HomeokinesisError(f"{run_dir} has no checkpoint to resume from")
+    if steps is not None:
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, steps=steps)
+        (run_dir / "config.toml").write_text(to_toml(to_mapping(cfg)))
+    sim = Simulation(cfg, run_dir)
+    sim.restore(ckpt)
+    if sim.step >= cfg.steps:
+        raise HomeokinesisError(
+            f"{run_dir} is complete ({sim.step} of {cfg.steps} steps); pass --steps to extend it"
+        )
+    return sim
