@@ -49,3 +49,13 @@ def test_parse_value_reads_toml_literals():
 def test_every_setting_is_described():
     for name, _type, _default, text in describe(HomeokineticConfig):
         assert text, f"{name} has no description"
+
+
+def test_fixed_length_tuples_are_checked_element_by_element():
+    from homeokinesis.robots.world import WorldConfig
+
+    assert from_mapping(WorldConfig, {"offscreen_size": [640, 480]}).offscreen_size == (640, 480)
+    with pytest.raises(ConfigError, match=r"offscreen_size\[1\]"):
+        from_mapping(WorldConfig, {"offscreen_size": [640, 480.5]})
+    with pytest.raises(ConfigError, match="expected 2 values"):
+        from_mapping(WorldConfig, {"offscreen_size": [640]})

@@ -325,6 +325,22 @@ class Simulation:
                 self.flush()
             if step % ckpt_every or self.interrupted:
                 self.checkpoint()
+            self._record_warnings()
+
+    def mujoco_warnings(self) -> dict[str, int]:
+        """MuJoCo's warning counters that are not zero, by name (e.g. mjWARN_BADQACC)."""
+        out = {}
+        for i in range(len(self.data.warning)):
+            number = int(self.data.warning[i].number)
+            if number:
+                out[mujoco.mjtWarning(i).name] = number
+        return out
+
+    def _record_warnings(self) -> None:
+        warnings = self.mujoco_warnings()
+        (self.run_dir / "mujoco_warnings.json").write_text(json.dumps(warnings, indent=2))
+        if warnings:
+            print(f"warning: MuJoCo reported {warnings} in this run", file=sys.stderr)
 
     def _count_contacts(self) -> None:
         ncon = self.data.ncon

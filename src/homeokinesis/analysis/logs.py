@@ -1,0 +1,173 @@
+"""Read a run directory's logs from disk: ``meta.json`` and the Parquet chunk streams.
+
+A stream (``signals``, ``params``) is a set of files ``timeseries/{stream}-NNNNNNNNNN.parquet``,
+each named after the first control step it holds (see docs/run-directory.md). Chunks are
+read in step order and concatenated column by column into numpy arrays; anything else in
+the folder (temporary ``.tmp`` files of an interrupted write) is ignored.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from homeokinesis.errors import HomeokinesisError
+
+#: Digits of the step number in a chunk file name.
+CHUNK_DIGITS = 10
+
+
+def read_meta(run_dir: str | Path) -> dict:
+    """The run's ``meta.json`` as a dict.
+
+    Raises:
+        HomeokinesisError: the run directory or its meta.json is missing or not valid JSON.
+    """
+    run_dir = _existing_dir(run_dir)
+    path = run_dir / "meta.json"
+    if not path.is_file():
+        raise HomeokinesisError(f"no meta.json in run directory {run_dir}")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise HomeokinesisError(f"{path} is not valid JSON: {exc}") from exc
+
+
+def chunk_files(run_dir: str | Path, stream: str) -> list[Path]:
+    """The chunk files of ``stream``, in step order (by the number in the name, not the listing).
+
+    Raises:
+        HomeokinesisError: the run directory, its ``timeseries/`` folder or the stream is missing.
+    """
+    ts = _existing_dir(run_dir) / "timeseries"
+    if not ts.is_dir():
+        raise HomeokinesisError(f"no timeseries/ folder in run directory {ts.parent}")
+    pattern = re.compile(rf"{re.escape(stream)}-(\d{{{CHUNK_DIGITS}}})\.parquet")
+    found = []
+    for path in ts.iterdir():
+        match = pattern.fullmatch(path.name)
+        if match and path.is_file():
+            found.append((int(match.group(1)), path))
+    if not found:
+        raise HomeokinesisError(
+            f"no chunk files of stream {stream!r} in {ts} (expected {stream}-"
+            f"{'N' * CHUNK_DIGITS}.parquet)"
+        )
+    return [path for _, path in sorted(found)]
+
+
+def stream_columns(run_dir: str | Path, stream: str) -> list[str]:
+    """Column names of ``stream``, from the schema of its first chunk (no data is read)."""
+    return list(pq.read_schema(chunk_files(run_dir, stream)[0]).names)
+
+
+def has_stream(run_dir: str | Path, stream: str) -> bool:
+    """Whether the run directory holds at least one chunk of ``stream``."""
+    try:
+        chunk_files(run_dir, stream)
+    except HomeokinesisError:
+        return False
+    return True
+
+
+def read_stream(
+    run_dir: str | Path, stream: str, columns: list[str] | None = None
+) -> dict[str, np.ndarray]:
+    """All rows of a stream, chunks concatenated in step order.
+
+    Args:
+        run_dir: the run directory.
+        stream: ``"signals"`` or ``"params"``.
+        columns: the columns to read; None reads all. ``step`` is always read and returned.
+
+    Returns:
+        Column name -> array, (T,) each; ``step`` is int64, strictly increasing.
+
+    Raises:
+        HomeokinesisError: the stream is missing, a chunk lacks a requested column, or the
+            steps are not strictly increasing (the message names the offending file).
+    """
+    files = chunk_files(run_dir, stream)
+    wanted = (
+        None if columns is None else ["step", *dict.fromkeys(c for c in columns if c != "step")]
+    )
+    parts: dict[str, list[np.ndarray]] = {}
+    last_step = None
+    for path in files:
+        names = pq.read_schema(path).names
+        if wanted is not None:
+            missing = [c for c in wanted if c not in names]
+            if missing:
+                raise HomeokinesisError(
+                    f"chunk {path} has no column(s) {missing}; it has {len(names)} columns, "
+                    f"e.g. {names[:8]}"
+                )
+        elif "step" not in names:
+            raise HomeokinesisError(f"chunk {path} has no 'step' column")
+        table = pq.read_table(path, columns=wanted)
+        if parts and set(table.column_names) != set(parts):
+            raise HomeokinesisError(
+                f"chunk {path} has different columns from the chunks before it; "
+                f"pass columns=[...] to read a common subset"
+            )
+        steps = table.column("step").to_numpy().astype(np.int64)
+        if len(steps) and (
+            np.any(np.diff(steps) <= 0) or (last_step is not None and steps[0] <= last_step)
+        ):
+            raise HomeokinesisError(
+                f"steps are not strictly increasing in or at the start of chunk {path} "
+                f"(previous chunk ended at step {last_step}, this one starts at "
+                f"{int(steps[0])}); remove duplicated or overlapping chunk files"
+            )
+        if len(steps):
+            last_step = int(steps[-1])
+        for name in table.column_names:
+            arr = steps if name == "step" else table.column(name).to_numpy()
+            parts.setdefault(name, []).append(arr)
+    return {name: np.concatenate(arrs) for name, arrs in parts.items()}
+
+
+def agent_matrix(
+    cols: dict[str, np.ndarray], prefix: str, name: str, n_rows: int, n_cols: int
+) -> np.ndarray:
+    """Stack the columns ``{prefix}/{name}{i}_{j}`` into a matrix time series.
+
+    Args:
+        cols: columns from :func:`read_stream` (the params stream).
+        prefix: the agent's prefix, e.g. ``"snake0"``.
+        name: ``"C"`` (n_motors, n_sensors) or ``"A"`` (n_sensors, n_motors).
+
+    Returns:
+        (T, n_rows, n_cols) float64.
+    """
+    keys = [f"{prefix}/{name}{i}_{j}" for i in range(n_rows) for j in range(n_cols)]
+    return _stack(cols, keys).reshape(-1, n_rows, n_cols)
+
+
+def agent_vectors(cols: dict[str, np.ndarray], prefix: str, name: str, n: int) -> np.ndarray:
+    """Stack the columns ``{prefix}/{name}{i}`` (``x``, ``y``, ``h``, ``b``) into (T, n) float64."""
+    return _stack(cols, [f"{prefix}/{name}{i}" for i in range(n)])
+
+
+def _stack(cols: dict[str, np.ndarray], keys: list[str]) -> np.ndarray:
+    missing = [k for k in keys if k not in cols]
+    if missing:
+        raise HomeokinesisError(
+            f"missing column(s) {missing[:5]}{' ...' if len(missing) > 5 else ''}; "
+            f"read them with read_stream(..., columns=[...])"
+        )
+    n = len(cols["step"]) if "step" in cols else len(cols[keys[0]]) if keys else 0
+    if not keys:
+        return np.zeros((n, 0))
+    return np.column_stack([np.asarray(cols[k], dtype=np.float64) for k in keys])
+
+
+def _existing_dir(run_dir: str | Path) -> Path:
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise HomeokinesisError(f"run directory {run_dir} does not exist")
+    return run_dir

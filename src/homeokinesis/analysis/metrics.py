@@ -1,0 +1,512 @@
+"""Behaviour metrics of a run, computed from its logs on disk (paper Sec. 4, Figs. 6-8).
+
+Every threshold is a module-level constant below; the README defines each metric from
+them, and ``metrics.json`` records their values under ``"thresholds"``. Durations are in
+control steps: a logged row stands for ``log_every`` steps, so an episode of rows
+``a..b`` lasts ``step[b] - step[a] + log_every`` steps.
+
+Generic metrics are computed for every agent; the snake metrics (motion onset, the C/A
+statistics around it, altitudes, the centre's track) only for agents whose signals have
+the snake observables ``altitude_max`` and ``altitude_min``, each only where its columns
+exist. Unknown robots get the generic metrics.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from homeokinesis.analysis.logs import (
+    agent_matrix,
+    agent_vectors,
+    has_stream,
+    read_meta,
+    read_stream,
+    stream_columns,
+)
+
+#: Motion onset: the windowed mean of |x| (mean over the joint channels of the absolute
+#: sensor value, i.e. the angular velocities scaled by the maximum speed) must stay
+#: strictly above this for the rest of the run.
+ONSET_THRESHOLD = 0.15
+#: Motion onset: length of the sliding window, control steps (ceil(100 / log_every) rows).
+ONSET_WINDOW_STEPS = 100
+#: C/A statistics "after onset" average the params rows with step in [onset, onset + this).
+AFTER_WINDOW_STEPS = 10_000
+#: C/A statistics "end" average the last ceil(this * rows) params rows.
+END_FRACTION = 0.1
+#: Sit-up: posture = altitude_max - altitude_min strictly above this, m (lying flat gives
+#: about 0, one segment standing upright about 0.4).
+SIT_UP_THRESHOLD = 0.3
+#: Sit-up: an episode counts when it lasts at least this many control steps.
+MIN_SIT_UP_STEPS = 10
+#: Jump: altitude_min (the lowest segment centre) strictly above this, m (paper Sec. 4).
+JUMP_THRESHOLD = 0.5
+#: Jump: an episode counts when it lasts at least this many control steps.
+MIN_JUMP_STEPS = 2
+#: Saturation: a motor value counts as saturated when |y_i| is strictly above this.
+SATURATION_LEVEL = 0.99
+#: Flip: a step pair counts when strictly more than this share of the motors change sign.
+FLIP_MAJORITY = 0.5
+#: Entanglement: an episode of contact counts when it lasts at least this many steps (2 s at
+#: a 10 ms control interval).
+ENTANGLE_MIN_STEPS = 200
+#: Entanglement: contact-free gaps shorter than this many steps do not end an episode.
+ENTANGLE_MAX_GAP_STEPS = 10
+#: Steps at which the area covered by the centre's track is reported (those <= the last step,
+#: plus the last step itself).
+AREA_GROWTH_STEPS = (10_000, 20_000, 50_000, 100_000, 165_000, 200_000)
+#: Observables that mark an agent as a snake.
+SNAKE_OBSERVABLES = ("altitude_max", "altitude_min")
+
+THRESHOLDS = {
+    "ONSET_THRESHOLD": ONSET_THRESHOLD,
+    "ONSET_WINDOW_STEPS": ONSET_WINDOW_STEPS,
+    "AFTER_WINDOW_STEPS": AFTER_WINDOW_STEPS,
+    "END_FRACTION": END_FRACTION,
+    "SIT_UP_THRESHOLD": SIT_UP_THRESHOLD,
+    "MIN_SIT_UP_STEPS": MIN_SIT_UP_STEPS,
+    "JUMP_THRESHOLD": JUMP_THRESHOLD,
+    "MIN_JUMP_STEPS": MIN_JUMP_STEPS,
+    "SATURATION_LEVEL": SATURATION_LEVEL,
+    "FLIP_MAJORITY": FLIP_MAJORITY,
+    "ENTANGLE_MIN_STEPS": ENTANGLE_MIN_STEPS,
+    "ENTANGLE_MAX_GAP_STEPS": ENTANGLE_MAX_GAP_STEPS,
+    "AREA_GROWTH_STEPS": list(AREA_GROWTH_STEPS),
+}
+
+_CONTACTS = re.compile(r"contacts/(.+)")
+
+
+# --- building blocks on arrays -------------------------------------------------------------
+
+
+def activity(x: np.ndarray) -> np.ndarray:
+    """Mean over channels of |x|, (T,) from x: (T, n); non-finite values count as 0."""
+    return np.nan_to_num(np.abs(x), nan=0.0, posinf=0.0, neginf=0.0).mean(axis=1)
+
+
+def motion_onset_step(steps: np.ndarray, x: np.ndarray, log_every: int = 1) -> int | None:
+    """First step after which the windowed activity stays above ONSET_THRESHOLD.
+
+    With a(t) = mean_i |x_i(t)| and m(k) = mean of a over the w = ceil(ONSET_WINDOW_STEPS /
+    log_every) rows k .. k+w-1, the onset is the step of row k* + 1, where k* is the last
+    window start with m(k*) <= ONSET_THRESHOLD; the step of the first row if there is none.
+
+    Args:
+        steps: (T,) control steps of the rows.
+        x: (T, n) sensor values.
+        log_every: control steps per logged row.
+
+    Returns:
+        The onset step, or None if the last window is not above the threshold (or the run
+        is shorter than one window).
+    """
+    w = math.ceil(ONSET_WINDOW_STEPS / max(1, int(log_every)))
+    a = activity(x)
+    if len(a) < w:
+        return None
+    c = np.concatenate(([0.0], np.cumsum(a)))
+    m = (c[w:] - c[:-w]) / w
+    quiet = np.flatnonzero(~(m > ONSET_THRESHOLD))
+    if len(quiet) == 0:
+        return int(steps[0])
+    k = int(quiet[-1])
+    return None if k + 1 >= len(m) else int(steps[k + 1])
+
+
+def episodes(
+    mask: np.ndarray,
+    steps: np.ndarray,
+    *,
+    min_steps: int,
+    max_gap_steps: int = 0,
+    log_every: int = 1,
+) -> list[tuple[int, int]]:
+    """Maximal runs of rows where ``mask`` holds, as (first_row, last_row) inclusive.
+
+    Runs separated by fewer than ``max_gap_steps`` steps without ``mask`` are merged (0: any
+    row without ``mask`` separates). A run is kept when it lasts at least ``min_steps``
+    steps, i.e. ``steps[last] - steps[first] + log_every >= min_steps``.
+    """
+    m = np.concatenate(([0], np.asarray(mask, dtype=np.int8), [0]))
+    d = np.diff(m)
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1) - 1
+    if len(starts) > 1 and max_gap_steps > 0:
+        gaps = steps[starts[1:]] - steps[ends[:-1]] - log_every
+        breaks = np.flatnonzero(gaps >= max_gap_steps)
+        starts = np.concatenate((starts[:1], starts[breaks + 1]))
+        ends = np.concatenate((ends[breaks], ends[-1:]))
+    if len(starts) == 0:
+        return []
+    keep = steps[ends] - steps[starts] + log_every >= min_steps
+    return [(int(a), int(b)) for a, b in zip(starts[keep], ends[keep])]
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Convex hull vertices, counter-clockwise (Andrew's monotone chain), (K, 2).
+
+    Non-finite points are dropped; collinear points on an edge are not vertices. Points
+    strictly inside the polygon of the extreme points are discarded first
+    (Akl-Toussaint), which leaves few points for the Python loop on a long track.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    p = p[np.isfinite(p).all(axis=1)]
+    if len(p) > 16:
+        p = p[~_inside_extremes(p)]
+    p = np.unique(p, axis=0)  # sorted by x, then y
+    if len(p) < 3:
+        return p
+    pts = [(float(a), float(b)) for a, b in p]
+
+    def half(seq):
+        chain: list[tuple[float, float]] = []
+        for q in seq:
+            while len(chain) >= 2:
+                (ox, oy), (ax, ay) = chain[-2], chain[-1]
+                if (ax - ox) * (q[1] - oy) - (ay - oy) * (q[0] - ox) > 0:
+                    break
+                chain.pop()
+            chain.append(q)
+        return chain
+
+    lower, upper = half(pts), half(reversed(pts))
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _inside_extremes(p: np.ndarray) -> np.ndarray:
+    """Mask of points strictly inside the octagon of extreme points (all hull vertices)."""
+    s, d = p[:, 0] + p[:, 1], p[:, 0] - p[:, 1]
+    order = [
+        np.argmin(p[:, 0]),
+        np.argmin(s),
+        np.argmin(p[:, 1]),
+        np.argmax(d),
+        np.argmax(p[:, 0]),
+        np.argmax(s),
+        np.argmax(p[:, 1]),
+        np.argmin(d),
+    ]
+    poly = p[order]  # counter-clockwise, possibly with repeated vertices
+    inside = np.ones(len(p), dtype=bool)
+    for a, b in zip(poly, np.roll(poly, -1, axis=0)):
+        if np.array_equal(a, b):
+            continue
+        cross = (b[0] - a[0]) * (p[:, 1] - a[1]) - (b[1] - a[1]) * (p[:, 0] - a[0])
+        inside &= cross > 0
+    return inside
+
+
+def polygon_area(vertices: np.ndarray) -> float:
+    """Area of a simple polygon from its vertices in order (shoelace formula)."""
+    if len(vertices) < 3:
+        return 0.0
+    x, y = vertices[:, 0], vertices[:, 1]
+    return 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def hull_area(points: np.ndarray) -> float:
+    """Area of the convex hull of (N, 2) points; 0 for fewer than 3 non-collinear points."""
+    return polygon_area(convex_hull(points))
+
+
+def hull_area_growth(steps: np.ndarray, xy: np.ndarray, at_steps: list[int]) -> list[dict]:
+    """Hull area of the track up to each step in ``at_steps`` (ascending), incrementally.
+
+    Returns:
+        [{"step": s, "area": area of the hull of the rows with step <= s}, ...]
+    """
+    out, hull, start = [], np.zeros((0, 2)), 0
+    for s in at_steps:
+        stop = int(np.searchsorted(steps, s, side="right"))
+        hull = convex_hull(np.vstack((hull, xy[start:stop])))
+        start = stop
+        out.append({"step": int(s), "area": polygon_area(hull)})
+    return out
+
+
+def path_length(xy: np.ndarray) -> float:
+    """Sum of |Δ(x, y)| between consecutive finite rows of (T, 2), m."""
+    p = xy[np.isfinite(xy).all(axis=1)]
+    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0
+
+
+def saturation_fraction(y: np.ndarray) -> np.ndarray:
+    """Per motor, share of rows with |y_i| > SATURATION_LEVEL, (n,) from y: (T, n)."""
+    return (np.abs(y) > SATURATION_LEVEL).mean(axis=0) if len(y) else np.full(y.shape[1], np.nan)
+
+
+def flip_fraction(y: np.ndarray) -> float:
+    """Share of consecutive row pairs in which more than FLIP_MAJORITY of the motors change
+    sign (y_i(t) * y_i(t+1) < 0), from y: (T, n)."""
+    if len(y) < 2 or y.shape[1] == 0:
+        return math.nan
+    flips = (y[1:] * y[:-1] < 0).sum(axis=1)
+    return float((flips > FLIP_MAJORITY * y.shape[1]).mean())
+
+
+def phase_means(p_steps: np.ndarray, per_row: np.ndarray, onset: int | None) -> dict:
+    """Means of a per-params-row statistic before onset, after onset, and at the end.
+
+    ``before_onset``: rows with step < onset (all rows if onset is None); ``after_onset``:
+    rows with onset <= step < onset + AFTER_WINDOW_STEPS (none if onset is None); ``end``:
+    the last ceil(END_FRACTION * rows) rows. NaN rows (non-finite parameters) are skipped;
+    an empty selection gives NaN.
+    """
+    n = len(per_row)
+    before = np.ones(n, bool) if onset is None else p_steps < onset
+    if onset is None:
+        after = np.zeros(n, bool)
+    else:
+        after = (p_steps >= onset) & (p_steps < onset + AFTER_WINDOW_STEPS)
+    end = np.zeros(n, bool)
+    end[n - math.ceil(END_FRACTION * n) :] = True
+    return {
+        "before_onset": _mean(per_row[before]),
+        "after_onset": _mean(per_row[after]),
+        "end": _mean(per_row[end]),
+    }
+
+
+def _mean(v: np.ndarray) -> float:
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if len(v) else math.nan
+
+
+def _finite_rows(M: np.ndarray) -> np.ndarray:
+    return np.isfinite(M.reshape(len(M), -1)).all(axis=1)
+
+
+def diag_mean(M: np.ndarray) -> np.ndarray:
+    """Per row of (T, r, c): mean of the diagonal entries; NaN for non-finite rows."""
+    k = min(M.shape[1:])
+    out = M[:, np.arange(k), np.arange(k)].mean(axis=1) if k else np.full(len(M), np.nan)
+    return np.where(_finite_rows(M), out, np.nan)
+
+
+def offdiag_mean_abs(M: np.ndarray) -> np.ndarray:
+    """Per row of (T, r, c): mean |entry| off the diagonal; NaN for non-finite rows or 1x1."""
+    off = ~np.eye(*M.shape[1:], dtype=bool)
+    if not off.any():
+        return np.full(len(M), np.nan)
+    return np.where(_finite_rows(M), np.abs(M[:, off]).mean(axis=1), np.nan)
+
+
+def self_coupling_dominant_fraction(C: np.ndarray) -> float:
+    """Mean over rows i of C of the share of (finite) params rows in which |C_ii| is strictly
+    the largest |entry| of row i (|C_ii| > max_{j != i} |C_ij|); rows i without a diagonal
+    entry are left out. NaN without rows or without off-diagonal entries."""
+    C = C[_finite_rows(C)]
+    k = min(C.shape[1:])
+    if len(C) == 0 or k == 0 or C.shape[2] < 2:
+        return math.nan
+    a = np.abs(C[:, :k, :])
+    r = np.arange(k)
+    diag = a[:, r, r].copy()
+    a[:, r, r] = -np.inf
+    return float((diag > a.max(axis=2)).mean())
+
+
+# --- the run ---------------------------------------------------------------------------------
+
+
+def compute_metrics(run_dir: str | Path) -> dict:
+    """All metrics of a run, as plain JSON-ready Python values (NaN becomes None).
+
+    Returns:
+        {"run": ..., "thresholds": ..., "agents": {prefix: {...}}, "entanglement":
+        {"P-Q": {...}} (worlds with contact columns), plus the first agent's metrics copied
+        to the top level.}
+    """
+    meta = read_meta(run_dir)
+    names = stream_columns(run_dir, "signals")
+    log_every = int(meta.get("log_every", 1) or 1)
+    agents = meta.get("agents") or []
+    shapes = {a["prefix"]: agent_shape(a, names) for a in agents}
+
+    wanted = [c for c in names if _CONTACTS.fullmatch(c)]
+    for a in agents:
+        p, (ns, nm) = a["prefix"], shapes[a["prefix"]]
+        wanted += [f"{p}/x{i}" for i in range(ns)] + [f"{p}/y{i}" for i in range(nm)]
+        wanted += [c for c in (f"{p}/E", *(f"{p}/{o}" for o in _OBSERVABLES)) if c in names]
+    sig = read_stream(run_dir, "signals", wanted)
+    par = read_stream(run_dir, "params") if has_stream(run_dir, "params") else None
+    steps = sig["step"]
+
+    out: dict = {
+        "run": {
+            "rows": len(steps),
+            "first_step": int(steps[0]) if len(steps) else None,
+            "last_step": int(steps[-1]) if len(steps) else None,
+            "log_every": log_every,
+            "param_log_every": meta.get("param_log_every"),
+            "control_interval": meta.get("control_interval"),
+        },
+        "thresholds": THRESHOLDS,
+        "agents": {},
+    }
+    for a in agents:
+        out["agents"][a["prefix"]] = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every)
+    pairs = {m.group(1): sig[m.group(0)] for c in wanted if (m := _CONTACTS.fullmatch(c))}
+    if pairs:
+        out["entanglement"] = {k: _entanglement(steps, v, log_every) for k, v in pairs.items()}
+    if agents:
+        for key, value in out["agents"][agents[0]["prefix"]].items():
+            out.setdefault(key, value)
+    return _jsonable(out)
+
+
+def write_metrics(run_dir: str | Path) -> dict:
+    """Compute the metrics and write them to ``run_dir/metrics.json`` (atomically)."""
+    metrics = compute_metrics(run_dir)
+    path = Path(run_dir) / "metrics.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return metrics
+
+
+_OBSERVABLES = ("altitude_max", "altitude_min", "center_x", "center_y")
+
+
+def agent_shape(agent: dict, names: list[str]) -> tuple[int, int]:
+    """(n_sensors, n_motors) of a meta.json agent entry, else counted from the signal columns."""
+    p = re.escape(agent["prefix"])
+
+    def count(letter: str) -> int:
+        return sum(1 for c in names if re.fullmatch(rf"{p}/{letter}\d+", c))
+
+    ns, nm = agent.get("n_sensors"), agent.get("n_motors")
+    return (int(ns) if ns is not None else count("x"), int(nm) if nm is not None else count("y"))
+
+
+def _agent_metrics(agent, shape, sig, par, log_every) -> dict:
+    p, (ns, nm) = agent["prefix"], shape
+    steps = sig["step"]
+    x, y = agent_vectors(sig, p, "x", ns), agent_vectors(sig, p, "y", nm)
+    E = sig.get(f"{p}/E")
+    res: dict = {"robot": agent.get("robot"), "n_sensors": ns, "n_motors": nm}
+    res["E_median"] = _nanmedian(E) if E is not None else None
+    sat = saturation_fraction(y)
+    res["saturation_fraction"] = sat
+    res["saturation_fraction_max"] = float(np.max(sat)) if len(sat) else None
+    if log_every == 1:
+        res["flip_fraction"] = flip_fraction(y)
+    else:
+        res["flip_fraction"] = None
+        res["flip_fraction_note"] = (
+            f"not computed: log_every = {log_every}, consecutive rows are not consecutive steps"
+        )
+
+    C = A = None
+    if par is not None:
+        bad = np.zeros(len(par["step"]), dtype=bool)
+        for c in (c for c in par if c.startswith(f"{p}/")):
+            bad |= ~np.isfinite(par[c])
+        res["nonfinite_params"] = int(bad.sum())
+        if _has_matrix(par, p, "C", nm, ns):
+            C = agent_matrix(par, p, "C", nm, ns)
+        if _has_matrix(par, p, "A", ns, nm):
+            A = agent_matrix(par, p, "A", ns, nm)
+        res["param_abs_max"] = {
+            "C": None if C is None else _absmax(C),
+            "A": None if A is None else _absmax(A),
+        }
+    else:
+        res["nonfinite_params"] = None
+        res["param_abs_max"] = None
+
+    if not all(f"{p}/{o}" in sig for o in SNAKE_OBSERVABLES):
+        return res
+    onset = motion_onset_step(steps, x, log_every)
+    res["motion_onset_step"] = onset
+    if C is not None and A is not None:
+        ps = par["step"]
+        res["c_diag_mean"] = phase_means(ps, diag_mean(C), onset)
+        res["c_offdiag_mean_abs"] = phase_means(ps, offdiag_mean_abs(C), onset)
+        res["a_offdiag_mean_abs"] = phase_means(ps, offdiag_mean_abs(A), onset)
+        res["c_self_coupling_dominant_fraction"] = (
+            None if onset is None else self_coupling_dominant_fraction(C[ps >= onset])
+        )
+    hi, lo = sig[f"{p}/altitude_max"], sig[f"{p}/altitude_min"]
+    res["highest_segment_altitude_max"] = _nanmax(hi)
+    res["lowest_segment_altitude_max"] = _nanmax(lo)
+    res["sit_up_count"] = len(
+        episodes(hi - lo > SIT_UP_THRESHOLD, steps, min_steps=MIN_SIT_UP_STEPS, log_every=log_every)
+    )
+    res["jump_count"] = len(
+        episodes(lo > JUMP_THRESHOLD, steps, min_steps=MIN_JUMP_STEPS, log_every=log_every)
+    )
+    if f"{p}/center_x" in sig and f"{p}/center_y" in sig and len(steps):
+        xy = np.column_stack((sig[f"{p}/center_x"], sig[f"{p}/center_y"]))
+        last = int(steps[-1])
+        at = [s for s in AREA_GROWTH_STEPS if s <= last]
+        at += [] if last in at else [last]
+        growth = hull_area_growth(steps, xy, at)
+        area_at = {g["step"]: g["area"] for g in growth}
+        res["center_path_length"] = path_length(xy)
+        res["center_area_covered"] = growth[-1]["area"]
+        res["center_area_growth"] = growth
+        res["center_area_10000"] = area_at.get(10_000)
+        res["center_area_165000"] = area_at.get(165_000)
+    return res
+
+
+def _has_matrix(cols: dict, prefix: str, name: str, n_rows: int, n_cols: int) -> bool:
+    return all(f"{prefix}/{name}{i}_{j}" in cols for i in range(n_rows) for j in range(n_cols))
+
+
+def _entanglement(steps: np.ndarray, contacts: np.ndarray, log_every: int) -> dict:
+    touching = contacts > 0
+    eps = episodes(
+        touching,
+        steps,
+        min_steps=ENTANGLE_MIN_STEPS,
+        max_gap_steps=ENTANGLE_MAX_GAP_STEPS,
+        log_every=log_every,
+    )
+    lengths = [int(steps[b] - steps[a] + log_every) for a, b in eps]
+    last = steps[-1] if len(steps) else 0
+    return {
+        "episodes": len(eps),
+        "total_steps": int(sum(lengths)),
+        "longest_steps": max(lengths, default=0),
+        # ended: followed by at least a full gap of contact-free steps inside the log
+        "freed": sum(1 for _, b in eps if last - steps[b] >= ENTANGLE_MAX_GAP_STEPS),
+        "contact_fraction": float(touching.mean()) if len(touching) else math.nan,
+    }
+
+
+def _nanmedian(v: np.ndarray) -> float:
+    v = v[np.isfinite(v)]
+    return float(np.median(v)) if len(v) else math.nan
+
+
+def _nanmax(v: np.ndarray) -> float:
+    v = v[np.isfinite(v)]
+    return float(v.max()) if len(v) else math.nan
+
+
+def _absmax(M: np.ndarray) -> float:
+    return _nanmax(np.abs(M).ravel())
+
+
+def _jsonable(obj):
+    """Plain JSON values: numpy scalars and arrays converted, NaN and Inf become None."""
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    return obj

@@ -1,0 +1,181 @@
+"""Metrics against the known answers of the synthetic runs (see conftest.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from homeokinesis.analysis import metrics as M
+from homeokinesis.analysis.metrics import (
+    compute_metrics,
+    convex_hull,
+    episodes,
+    hull_area,
+    hull_area_growth,
+    motion_onset_step,
+    write_metrics,
+)
+
+
+@pytest.fixture
+def snake(snake_run):
+    return compute_metrics(snake_run)
+
+
+def test_motion_onset_by_the_window_rule(snake):
+    # window at k holds k - 900 moving rows (|x| 0.5) and the rest quiet (0.02):
+    # 0.02 + 0.0048 (k - 900) > 0.15 first and for good at k = 928
+    assert snake["motion_onset_step"] == 928
+    assert snake["agents"]["snake0"]["motion_onset_step"] == 928
+
+
+def test_motion_onset_edge_cases():
+    t = np.arange(1000)
+    assert motion_onset_step(t, np.full((1000, 2), 0.5)) == 0
+    assert motion_onset_step(t, np.full((1000, 2), 0.1)) is None
+    assert motion_onset_step(t[:50], np.full((50, 2), 0.5)) is None  # shorter than a window
+    quiet_at_end = np.where(t < 999, 0.5, 0.0)[:, None]
+    # the last window (rows 900..999) averages 0.495: still moving
+    assert motion_onset_step(t, quiet_at_end) == 0
+    stops = np.where(t < 500, 0.5, 0.0)[:, None]
+    assert motion_onset_step(t, stops) is None
+    # log_every = 2: window of 50 rows; moving from step 1000 (row 500) on
+    steps = np.arange(0, 2000, 2)
+    x = np.where(steps < 1000, 0.02, 0.5)[:, None]
+    # window at row k holds k - 450 moving rows of 50: 0.02 + 0.48 (k - 450) / 50 > 0.15
+    # first at k - 450 = 14, row 464, step 928
+    assert motion_onset_step(steps, x, log_every=2) == 928
+
+
+def test_c_and_a_statistics_around_onset(snake):
+    assert snake["c_diag_mean"]["before_onset"] == pytest.approx(0.1)
+    assert snake["c_diag_mean"]["after_onset"] == pytest.approx((987 * 1.0 + 13 * 2.0) / 1000)
+    assert snake["c_diag_mean"]["end"] == pytest.approx(2.0)
+    end_off = (19 * 0.3 + 3.0) / 20
+    assert snake["c_offdiag_mean_abs"]["before_onset"] == pytest.approx(0.01)
+    assert snake["c_offdiag_mean_abs"]["after_onset"] == pytest.approx(
+        (987 * 0.2 + 13 * end_off) / 1000
+    )
+    assert snake["c_offdiag_mean_abs"]["end"] == pytest.approx(end_off)
+    for phase in ("before_onset", "after_onset", "end"):
+        assert snake["a_offdiag_mean_abs"][phase] == pytest.approx(0.1)
+    # rows 0-3 always dominated by C_ii; row 4 not in the 120 last rows of the 1107 after onset
+    assert snake["c_self_coupling_dominant_fraction"] == pytest.approx((4 + 987 / 1107) / 5)
+
+
+def test_param_health(snake):
+    assert snake["nonfinite_params"] == 1
+    assert snake["param_abs_max"] == {"C": 3.0, "A": 1.0}
+    assert snake["E_median"] == 6000.0
+
+
+def test_altitude_episodes(snake):
+    assert snake["sit_up_count"] == 4
+    assert snake["jump_count"] == 2
+    assert snake["highest_segment_altitude_max"] == pytest.approx(0.7)
+    assert snake["lowest_segment_altitude_max"] == pytest.approx(0.6)
+
+
+def test_centre_track(snake):
+    assert snake["center_path_length"] == pytest.approx(8.0)
+    assert snake["center_area_covered"] == pytest.approx(4.0)
+    assert snake["center_area_10000"] == pytest.approx(4.0)
+    assert snake["center_area_165000"] is None
+    assert [g["step"] for g in snake["center_area_growth"]] == [10000, 11999]
+
+
+def test_saturation_and_flips(snake):
+    assert snake["saturation_fraction"] == pytest.approx([0.25, 0.0, 0.0, 0.0, 0.1])
+    assert snake["saturation_fraction_max"] == pytest.approx(0.25)
+    assert snake["flip_fraction"] == pytest.approx(6000 / 11999)
+
+
+def test_episode_rule():
+    steps = np.arange(20)
+    mask = np.zeros(20, bool)
+    mask[2:5] = mask[6:8] = mask[10:20] = True
+    assert episodes(mask, steps, min_steps=1) == [(2, 4), (6, 7), (10, 19)]
+    assert episodes(mask, steps, min_steps=3) == [(2, 4), (10, 19)]
+    # the 1-step gap at 5 is shorter than 2: merged; the 2-step gap at 8-9 is not
+    assert episodes(mask, steps, min_steps=1, max_gap_steps=2) == [(2, 7), (10, 19)]
+    assert episodes(np.zeros(5, bool), np.arange(5), min_steps=1) == []
+    # log_every = 10: each row stands for 10 steps
+    assert episodes(mask[:8], steps[:8] * 10, min_steps=30, log_every=10) == [(2, 4)]
+
+
+def test_hull_of_square_and_growth():
+    sq = np.array([[0, 0], [2, 0], [2, 2], [0, 2], [1, 1], [1, 0], [0, 0]], float)
+    hull = convex_hull(sq)
+    assert len(hull) == 4  # the centre, the edge midpoint and the duplicate are not vertices
+    assert hull_area(sq) == pytest.approx(4.0)
+    assert hull_area(np.array([[0, 0], [1, 1], [2, 2.0]])) == 0.0
+    assert hull_area(np.array([[0, 0], [np.nan, 1], [1, 0], [0, 1.0]])) == pytest.approx(0.5)
+    steps = np.arange(5)
+    growth = hull_area_growth(steps, sq[:4], [1, 2, 3])
+    assert [g["area"] for g in growth] == pytest.approx([0.0, 2.0, 4.0])
+
+
+def test_hull_matches_scipy_on_a_random_walk():
+    spatial = pytest.importorskip("scipy.spatial")
+    rng = np.random.default_rng(1)
+    walk = np.cumsum(rng.normal(size=(20000, 2)), axis=0)
+    assert hull_area(walk) == pytest.approx(spatial.ConvexHull(walk).volume, rel=1e-12)
+    pts = rng.uniform(-1, 1, size=(5000, 2))
+    assert hull_area(pts) == pytest.approx(spatial.ConvexHull(pts).volume, rel=1e-12)
+
+
+def test_entanglement_and_unknown_robot(multi_run):
+    m = compute_metrics(multi_run)
+    assert set(m["agents"]) == {"snake0", "snake1", "blob0"}
+    assert m["entanglement"]["snake0-snake1"] == {
+        "episodes": 2,
+        "total_steps": 500,
+        "longest_steps": 300,
+        "freed": 1,
+        "contact_fraction": pytest.approx(935 / 3000),
+    }
+    blob = m["agents"]["blob0"]
+    assert blob["robot"] == "mystery"
+    assert "motion_onset_step" not in blob and "sit_up_count" not in blob
+    assert blob["E_median"] == 2.0
+    assert blob["param_abs_max"] == {"C": 1.0, "A": 1.0}
+    assert 0 <= blob["flip_fraction"] <= 1
+    assert m["agents"]["snake1"]["motion_onset_step"] == 928
+    assert m["motion_onset_step"] == 928  # the first agent, copied to the top level
+
+
+def test_write_metrics_is_plain_json_with_nulls(snake_run):
+    m = write_metrics(snake_run)
+    text = (snake_run / "metrics.json").read_text()
+    assert "NaN" not in text
+    loaded = json.loads(text)
+    assert loaded == m
+    assert loaded["center_area_165000"] is None
+    assert loaded["thresholds"]["ONSET_THRESHOLD"] == M.ONSET_THRESHOLD
+
+
+def test_flip_fraction_needs_log_every_1(snake_run):
+    meta_path = snake_run / "meta.json"
+    meta = json.loads(meta_path.read_text())
+    meta["log_every"] = 2
+    meta_path.write_text(json.dumps(meta))
+    m = compute_metrics(snake_run)
+    assert m["flip_fraction"] is None
+    assert "log_every = 2" in m["flip_fraction_note"]
+    assert not math.isnan(m["saturation_fraction_max"])
+
+
+def test_agent_without_controller_params_or_meta_sizes(tmp_path):
+    from .conftest import write_run
+
+    t = np.arange(300, dtype=np.int64)
+    signals = {"step": t, "bot/x0": np.ones(300), "bot/y0": np.full(300, 0.5)}
+    params = {"step": t[::10], "other/C0_0": np.ones(30)}
+    meta = {"agents": [{"prefix": "bot", "robot": "wheel"}], "log_every": 1}
+    m = compute_metrics(write_run(tmp_path / "r", meta, signals, params, chunk_rows=100))
+    assert (m["n_sensors"], m["n_motors"]) == (1, 1)  # counted from the columns
+    assert m["param_abs_max"] == {"C": None, "A": None}
+    assert m["E_median"] is None and m["flip_fraction"] == 0.0
