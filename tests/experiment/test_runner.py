@@ -263,6 +263,12 @@ def test_ctrl_c_ends_cleanly_with_everything_written(tmp_path):
     ck = latest_checkpoint(out)
     assert ck is not None and int(ck.name[5:]) == last + 1
     assert (out / "metrics.json").exists()
+    sim = rundir.resume(out, steps=last + 501)
+    sim.run(last + 501)
+    from homeokinesis.analysis.logs import read_stream
+
+    steps = read_stream(out, "signals", ["step"])["step"]  # checks strictly increasing
+    assert np.array_equal(steps, np.arange(last + 501))
 
 
 def test_cli_rejects_bad_settings_naming_the_valid_ones(tmp_path):

@@ -16,6 +16,7 @@ import pickle
 import shutil
 import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -277,11 +278,20 @@ class Simulation:
         events_at = self.events_at
         count_contacts = bool(self._pairs)
         mj_step, mj_kinematics = mujoco.mj_step, mujoco.mj_kinematics
-        previous = signal.getsignal(signal.SIGTERM)
-        signal.signal(signal.SIGTERM, _raise_interrupt)
+        # Ctrl-C and SIGTERM only raise a flag, checked between steps, so a step is never
+        # cut in half (the logs, the controllers and the physics stay at the same step)
+        stop = [False]
+
+        def request_stop(signum: int, frame: Any) -> None:
+            stop[0] = True
+
+        handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig_num in (signal.SIGINT, signal.SIGTERM):
+                handlers[sig_num] = signal.signal(sig_num, request_stop)
         step = self.step
         try:
-            while step < until:
+            while step < until and not stop[0]:
                 if step in events_at:
                     for e in events_at[step]:
                         self._apply_event(e)
@@ -315,11 +325,10 @@ class Simulation:
                         self.checkpoint()
                 if progress is not None and step % 1000 == 0:
                     progress(step)
-        except KeyboardInterrupt:
-            self.step = step
-            self.interrupted = True
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for sig_num, handler in handlers.items():
+                signal.signal(sig_num, handler)
+        self.interrupted = stop[0]
         if sig is not None and (self.interrupted or final):
             if step % chunk or self.interrupted:
                 self.flush()
@@ -426,10 +435,6 @@ class Simulation:
     def model_xml(self) -> str:
         """The compiled world as MJCF text."""
         return model_xml(self.spec)
-
-
-def _raise_interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
