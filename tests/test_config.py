@@ -30,7 +30,7 @@ def test_ill_typed_values_are_rejected():
 def test_nested_paths_and_set_values():
     cfg = WiringConfig()
     cfg2 = replace_path(cfg, "sensor_noise.strength", parse_value("0.2"))
-    assert cfg2.sensor_noise.strength == 0.2 and cfg.sensor_noise.strength == 0.05
+    assert cfg2.sensor_noise.strength == 0.2 and cfg.sensor_noise.strength == 0.1
     with pytest.raises(ConfigError, match="sensor_noise.*valid keys: kind, strength, tau"):
         replace_path(cfg, "sensor_noise.strenght", 0.1)
     with pytest.raises(ConfigError, match="coloured-uniform"):

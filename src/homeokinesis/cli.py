@@ -146,6 +146,66 @@ def _cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
+SWEEP_COLUMNS = (
+    ("onset", lambda m: m.get("motion_onset_step")),
+    ("offC before", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("before_onset")),
+    ("offC after", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("after_onset")),
+    ("diagC end", lambda m: (m.get("c_diag_mean") or {}).get("end")),
+    ("offA after", lambda m: (m.get("a_offdiag_mean_abs") or {}).get("after_onset")),
+    ("self-dom", lambda m: m.get("c_self_coupling_dominant_fraction")),
+    ("sit-ups", lambda m: m.get("sit_up_count")),
+    ("jumps", lambda m: m.get("jump_count")),
+    ("area 10k", lambda m: m.get("center_area_10000")),
+    ("area 165k", lambda m: m.get("center_area_165000")),
+    ("flip", lambda m: m.get("flip_fraction")),
+    ("sat max", lambda m: m.get("saturation_fraction_max")),
+)
+
+
+def _seeds(text: str) -> list[int]:
+    out: list[int] = []
+    for part in text.split(","):
+        a, sep, b = part.partition("-")
+        if not a.strip().isdigit() or (sep and not b.strip().isdigit()):
+            raise HomeokinesisError(f"--seeds takes e.g. 0-4 or 0,2,5; got {text!r}")
+        out += list(range(int(a), int(b) + 1)) if sep else [int(a)]
+    return out
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment.sweep import run_seeds
+
+    settings = []
+    for item in args.set or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise HomeokinesisError(f"--set needs key=value, got {item!r}")
+        settings.append((key.strip(), value.strip()))
+    seeds = _seeds(args.seeds)
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{args.scenario}-{stamp}"
+    results = run_seeds(
+        args.scenario,
+        seeds,
+        out,
+        steps=args.steps,
+        settings=settings,
+        workers=args.workers,
+        plots=args.plots,
+    )
+    head = ["seed", *(name for name, _ in SWEEP_COLUMNS)]
+    print(" | ".join(head))
+    print(" | ".join("---" for _ in head))
+    for seed, m in zip(seeds, results):
+        cells = [str(seed)]
+        for _, get in SWEEP_COLUMNS:
+            v = get(m)
+            cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else str(v))
+        print(" | ".join(cells))
+    print(f"run directories: {out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.config import describe
     from homeokinesis.experiment.config import ROBOTS, SCENARIOS, RunConfig
@@ -226,6 +286,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--width", type=int, default=640)
     v.add_argument("--height", type=int, default=480)
     v.set_defaults(func=_cmd_video)
+
+    w = sub.add_parser("sweep", help="run a scenario over several seeds, print a metrics table")
+    w.add_argument("scenario")
+    w.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,3,7 (default 0-4)")
+    w.add_argument("--steps", type=int)
+    w.add_argument("--out", help="parent folder of the runs")
+    w.add_argument("--set", action="append", metavar="KEY=VALUE")
+    w.add_argument("--workers", type=int, default=2, help="processes in parallel (default 2)")
+    w.add_argument("--plots", action="store_true", help="also draw each run's plots")
+    w.set_defaults(func=_cmd_sweep)
 
     li = sub.add_parser("list", help="list scenarios and robots")
     li.add_argument("--settings", action="store_true", help="also list the run settings")

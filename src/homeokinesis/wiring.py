@@ -28,7 +28,8 @@ class NoiseConfig:
     """One noise source."""
 
     kind: str = param("white-uniform", "the noise's kind", choices=NOISE_KINDS)
-    strength: float = param(0.05, "s: its strength (amplitude)", ge=0.0)
+    # 0.1: the noise strength LpzRobots uses in most of its simulations
+    strength: float = param(0.1, "s: its strength (amplitude)", ge=0.0)
     tau: float = param(0.05, "tau of coloured noise (0 < tau <= 1; 1 is white)", gt=0.0, le=1.0)
 
     def __post_init__(self) -> None:

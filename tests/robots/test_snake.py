@@ -12,6 +12,7 @@ from homeokinesis.errors import ConfigError
 from homeokinesis.robots.snake import Snake, SnakeConfig
 from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings
 
+CONTROL_INTERVAL = 0.01  # s, as in the experiments
 PITCH = (0.0, 1.0, 0.0)
 YAW = (0.0, 0.0, 1.0)
 
@@ -33,11 +34,12 @@ def observe(snake: Snake, data: mujoco.MjData) -> dict[str, float]:
 def drive(
     snake: Snake, model: mujoco.MjModel, data: mujoco.MjData, y: np.ndarray, steps: int
 ) -> np.ndarray:
-    """Hold the motor vector ``y`` for ``steps`` steps; return the sensors, (steps, n)."""
+    """Hold ``y`` for ``steps`` control steps of 10 ms; return the sensors, (steps, n)."""
     xs = np.empty((steps, snake.n_sensors))
+    substeps = round(CONTROL_INTERVAL / model.opt.timestep)
     for t in range(steps):
         snake.write_motors(data, y)
-        mujoco.mj_step(model, data)
+        mujoco.mj_step(model, data, nstep=substeps)
         snake.read_sensors(data, xs[t])
     return xs
 
@@ -180,8 +182,9 @@ def test_write_motors_sets_target_velocities() -> None:
     y = np.array([0.5, -1.0, 0.0, 0.25, 2.0])
     snake.write_motors(data, y)
     np.testing.assert_allclose(data.ctrl, y * snake.config.max_speed)
-    np.testing.assert_allclose(model.actuator_ctrlrange, [[-5.0, 5.0]] * 5)  # y clamped to 1
-    np.testing.assert_allclose(model.actuator_forcerange, [[-60.0, 60.0]] * 5)
+    v, f = snake.config.max_speed, snake.config.max_force
+    np.testing.assert_allclose(model.actuator_ctrlrange, [[-v, v]] * 5)  # y clamped to 1
+    np.testing.assert_allclose(model.actuator_forcerange, [[-f, f]] * 5)
 
 
 def test_yaw_servo_tracks_a_constant_command() -> None:

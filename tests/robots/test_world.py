@@ -56,7 +56,7 @@ def test_empty_world_has_named_floor_lights_and_camera() -> None:
     assert model.geom_friction[floor, 0] == pytest.approx(0.7)
     assert model.nlight >= 1
     assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0
-    assert model.opt.timestep == pytest.approx(0.01)
+    assert model.opt.timestep == pytest.approx(0.002)
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     np.testing.assert_allclose(model.opt.gravity, [0.0, 0.0, -9.81])
 

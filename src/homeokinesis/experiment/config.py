@@ -89,9 +89,7 @@ class RunConfig:
     chunk_steps: int = param(10_000, "control steps per Parquet chunk file", ge=1)
     checkpoint_every: int = param(50_000, "control steps between checkpoints", ge=1)
     learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
-    world: WorldConfig = param(
-        default_factory=lambda: WorldConfig(timestep=0.002), help="physics and scenery"
-    )
+    world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     snake: SnakeConfig = param(default_factory=SnakeConfig, help="the snake's body")
     controller: HomeokineticConfig = param(
         default_factory=HomeokineticConfig, help="the controller of every agent"
@@ -159,11 +157,22 @@ class RunConfig:
 
 
 def _snake() -> RunConfig:
-    # the paper's snake: 6 segments of 1 m on a plane, centre starting at (-3, 0) (Fig. 8);
-    # Section 4: A diagonal, C diagonal with very small random entries
+    # The paper's snake: 6 segments of 1 m on a plane, centre starting at (-3, 0) (Fig. 8).
+    # Section 4: A diagonal (the servo makes x_{t+1} ~ y_t, so gain 1), C diagonal with
+    # small random entries (0.05-0.15, well below the critical ~1). Every update is
+    # clipped to 0.005 per element and step: at the start L is small and the gradient
+    # huge, so the clip sets the pace. With LpzRobots' 0.1 every element of C jumped by
+    # the full clip in noise-driven directions in the first steps (off-diagonals of
+    # 0.1-0.2 before any motion); with 0.005 the diagonal grows steadily to its critical
+    # value and motion sets in after 370-460 steps (paper: about 500, Figure 6), while
+    # the off-diagonals stay small until then and grow after onset. Measured over seeds
+    # 0-4 in the issue 3 note (0.01: onset 335-389, one seed's off-diagonals larger
+    # before onset than after).
     return RunConfig(
         scenario="snake",
-        controller=HomeokineticConfig(init="diagonal", init_c_scale=0.01),
+        controller=HomeokineticConfig(
+            init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005
+        ),
     )
 
 

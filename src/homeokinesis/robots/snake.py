@@ -61,25 +61,27 @@ class SnakeConfig:
     joint_range: float = field(
         default=math.pi / 4, metadata={"help": "joint limit, +- rad from straight"}
     )
-    # 5 rad/s sweeps the whole +-pi/4 range in about 0.3 s (30 control steps of 10 ms):
-    # fast enough for crawling and jumping at 1-2 Hz, slow enough to resolve per step.
+    # 6 rad/s sweeps the whole +-pi/4 range in about 0.26 s (26 control steps of 10 ms):
+    # fast enough for a whip of the body that lifts it off the ground (jumps), slow
+    # enough to resolve per control step. Measured (issue 3 note): 5 rad/s never jumped
+    # in 200 000 steps; 8 rad/s with a strong servo jumped every ~3 s.
     max_speed: float = field(
-        default=5.0, metadata={"help": "desired angular velocity at motor value 1, rad/s"}
+        default=6.0, metadata={"help": "desired angular velocity at motor value 1, rad/s"}
     )
-    # The servo and the 10 ms physics step have to be tuned together. While the torque
-    # is below max_force, implicitfast integrates the servo implicitly and any kv is
+    # The servo and the physics step have to be tuned together. While the torque is
+    # below max_force, implicitfast integrates the servo implicitly and any kv is
     # stable; once it saturates the step is explicit and the joint chatters between
     # +-max_force if kv * dt > 2 I, I being the smallest effective inertia a hinge sees
     # (0.05 kg m^2 for an all-pitch chain, 0.11 for the end joints of the alternating
-    # one, without armature). kv = 50 with armature 0.2 keeps kv * dt / I below ~1.8 in
-    # every chain; in free fall (no contacts) the fitted one-step response
-    # x_{t+1} = a y_t + b x_t has a = 0.9 at the end joints and 0.5 at the inner ones,
-    # whose load is heavier.
-    kv: float = field(default=50.0, metadata={"help": "velocity servo gain, N m s/rad"})
-    # 60 N m lifts two segments held out straight (2 kg at 1 m: 19.6 N m) easily and holds
-    # half the snake (3 kg at 1.5 m: 44 N m) out, or raises the middle joint into a
-    # tent: enough to sit up; whole-body jumps still need momentum.
-    max_force: float = field(default=60.0, metadata={"help": "servo torque limit, N m"})
+    # one, without armature). With the world's 2 ms step, kv = 200 and armature 0.2 keep
+    # kv * dt / I below 1.6 in every chain (at a 10 ms step use kv <= 50). A stiff
+    # servo makes each joint follow its own command: the world model A is then close to
+    # diagonal and the self-coupling of C dominates, as in the paper's Figures 6 and 7
+    # (kv = 50 gave strongly coupled joints and C rows dominated by other joints).
+    kv: float = field(default=200.0, metadata={"help": "velocity servo gain, N m s/rad"})
+    # 100 N m lifts half the snake held out straight (3 kg at 1.5 m: 44 N m) with margin:
+    # the snake can sit up and, with momentum, jump; 60 N m rarely lifted it clear.
+    max_force: float = field(default=100.0, metadata={"help": "servo torque limit, N m"})
     # Passive damping only regularises the hinge; the servo dominates (steady state
     # qdot = kv / (kv + damping) * command, 99.8 %).
     joint_damping: float = field(default=0.1, metadata={"help": "passive joint damping, N m s/rad"})

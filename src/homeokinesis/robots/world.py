@@ -60,7 +60,9 @@ class Obstacle:
 class WorldConfig:
     """Physics and scenery of a world; validated on construction."""
 
-    timestep: float = field(default=0.01, metadata={"help": "physics time step, s"})
+    # MuJoCo's own default: contacts and the stiff servos of the robots are integrated
+    # accurately; the controller runs at a multiple of it (RunConfig.control_interval)
+    timestep: float = field(default=0.002, metadata={"help": "physics time step, s"})
     integrator: str = field(
         default="implicitfast",
         metadata={
