@@ -4,6 +4,16 @@ Der, Hesse and Martius, "Rocking Stamper and Jumping Snakes from a Dynamical Sys
 Approach to Artificial Life", Adaptive Behavior 14(2), 2006.
 """
 
+import os as _os
+
+# MuJoCo picks its OpenGL backend when it is first imported. Without a display, offscreen
+# rendering (videos) needs EGL; choose it before anything of ours imports mujoco. An
+# explicit MUJOCO_GL, or a display, is left alone.
+if "MUJOCO_GL" not in _os.environ and not (
+    _os.environ.get("DISPLAY") or _os.environ.get("WAYLAND_DISPLAY")
+):
+    _os.environ["MUJOCO_GL"] = "egl"
+
 from homeokinesis.controllers import (
     Homeokinetic,
     HomeokineticConfig,
@@ -14,7 +24,12 @@ from homeokinesis.controllers import (
     load_controller,
 )
 from homeokinesis.controllers.batched import BatchedHomeokinetic
-from homeokinesis.errors import ConfigError, HomeokinesisError, ModelError, SensorError
+from homeokinesis.errors import (
+    ConfigError,
+    HomeokinesisError,
+    ModelError,
+    SensorError,
+)
 
 __version__ = "0.1.0"
 

@@ -131,6 +131,9 @@ def test_entanglement_and_unknown_robot(multi_run):
     m = compute_metrics(multi_run)
     assert set(m["agents"]) == {"snake0", "snake1", "blob0"}
     assert m["entanglement"]["snake0-snake1"] == {
+        # every meeting: the merged 300, 150, 100 + 190 (split by the 10-step gap), 200
+        "contact_episodes": 5,
+        "longest_contact_steps": 300,
         "episodes": 2,
         "total_steps": 500,
         "longest_steps": 300,

@@ -473,7 +473,14 @@ def _entanglement(steps: np.ndarray, contacts: np.ndarray, log_every: int) -> di
     )
     lengths = [int(steps[b] - steps[a] + log_every) for a, b in eps]
     last = steps[-1] if len(steps) else 0
+    # every meeting, however short (same gap rule), to show how quickly they separate
+    meetings = episodes(
+        touching, steps, min_steps=1, max_gap_steps=ENTANGLE_MAX_GAP_STEPS, log_every=log_every
+    )
+    meeting_lengths = [int(steps[b] - steps[a] + log_every) for a, b in meetings]
     return {
+        "contact_episodes": len(meetings),
+        "longest_contact_steps": max(meeting_lengths, default=0),
         "episodes": len(eps),
         "total_steps": int(sum(lengths)),
         "longest_steps": max(lengths, default=0),

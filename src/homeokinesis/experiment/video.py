@@ -7,14 +7,11 @@ computes the kinematics and renders. Headless machines use ``MUJOCO_GL=egl``.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 
 from homeokinesis.errors import HomeokinesisError
-
-os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 def render_video(
@@ -79,7 +76,7 @@ def render_video(
     except Exception as exc:
         raise HomeokinesisError(
             f"offscreen rendering failed ({exc}); on a headless machine set MUJOCO_GL=egl "
-            "(or osmesa)"
+            "(or osmesa) before mujoco is first imported"
         ) from exc
     camera = "track" if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0 else -1
     with imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as w:
