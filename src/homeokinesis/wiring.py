@@ -158,10 +158,11 @@ class Wiring:
         self._has_sensor_noise = config.sensor_noise.kind != "none"
         self._has_motor_noise = config.motor_noise.kind != "none"
 
-    def step(
-        self, x: np.ndarray, *, learn: bool = True, out: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Sensor vector x: (n_sensors,) -> motor vector sent: (n_motors,), into ``out``."""
+    def step(self, x: np.ndarray, out: np.ndarray | None = None, learn: bool = True) -> np.ndarray:
+        """Sensor vector x: (n_sensors,) -> motor vector sent: (n_motors,), into ``out``.
+
+        With ``learn`` False the controller acts with frozen parameters.
+        """
         if self._has_sensor_noise:
             np.add(x, self.sensor_noise.sample(), out=self._noisy_x)
             x = self._noisy_x

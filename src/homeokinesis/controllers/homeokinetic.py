@@ -124,6 +124,7 @@ class Homeokinetic:
         self._ist[K.I_SKIP_NONFINITE] = int(cfg.skip_nonfinite)
         self._par = _params(cfg)
         self._xshape = (n,)
+        self._yshape = (m,)
         self._init_parameters(C, h, A, b)
 
     # ---- state -----------------------------------------------------------------------
@@ -239,6 +240,19 @@ class Homeokinetic:
         Raises:
             SensorError: wrong shape, or NaN/Inf (unless skip_nonfinite); no state changed.
         """
+        # the common case inline: this is the hot path of every experiment
+        if (
+            out is not None
+            and type(x) is np.ndarray
+            and x.dtype == np.float64
+            and x.shape == self._xshape
+            and out.shape == self._yshape
+            and out.dtype == np.float64
+        ):
+            status = K.step_one(self._buf, self._ist, self._par, x, out, True)
+            if status:
+                self._status(status, x)
+            return out
         return self._step(x, out, True)
 
     def step_no_learning(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

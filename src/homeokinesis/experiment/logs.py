@@ -9,6 +9,8 @@ at any moment leaves only complete, readable chunk files.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -26,22 +28,40 @@ def chunk_name(stream: str, first_step: int) -> str:
 class ChunkWriter:
     """Buffers rows of one stream and writes them as Parquet chunk files.
 
+    Writing (column conversion, compression, fsync) runs on a background thread, so
+    the hot loop only fills rows: a full buffer is handed over and the loop goes on
+    with the second buffer. :meth:`wait` blocks until every handed-over chunk is on
+    disk (before a checkpoint, and at the end).
+
     Args:
         directory: the run's ``timeseries/`` folder.
         stream: stream name, the prefix of its files.
         columns: column names; ``step`` first.
         chunk_rows: rows per full chunk.
+        prepare: called on each chunk's rows, (rows, n_columns), in place, before it is
+            written (e.g. to derive columns), on the writer thread.
     """
 
-    def __init__(self, directory: Path, stream: str, columns: list[str], chunk_rows: int) -> None:
+    def __init__(
+        self,
+        directory: Path,
+        stream: str,
+        columns: list[str],
+        chunk_rows: int,
+        prepare: Callable[[np.ndarray], None] | None = None,
+    ) -> None:
         if columns[0] != "step":
             raise ValueError("the first column of a stream is 'step'")
         self.directory = Path(directory)
         self.stream = stream
         self.columns = columns
         self.buffer = np.zeros((chunk_rows, len(columns)))
+        self._spare = np.zeros_like(self.buffer)
         self.rows = 0
+        self._prepare = prepare
         self._int_cols = [i for i, c in enumerate(columns) if c.startswith(INT_COLUMNS_PREFIXES)]
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"log-{stream}")
+        self._pending: Future | None = None
 
     def next_row(self) -> np.ndarray:
         """The next row to fill, (n_columns,), a view into the buffer."""
@@ -54,11 +74,31 @@ class ChunkWriter:
         """Whether the buffer holds a whole chunk."""
         return self.rows == len(self.buffer)
 
-    def flush(self) -> Path | None:
-        """Write the buffered rows as one chunk file (atomically); None if empty."""
+    def flush(self) -> None:
+        """Hand the buffered rows to the writer thread (one chunk file); no-op if empty."""
         if self.rows == 0:
-            return None
-        data = self.buffer[: self.rows]
+            return
+        self.wait()  # the spare buffer is free again once the previous chunk is written
+        filled, rows = self.buffer, self.rows
+        self.buffer, self._spare = self._spare, filled
+        self.rows = 0
+        self._pending = self._pool.submit(self._write, filled, rows)
+
+    def wait(self) -> None:
+        """Block until every handed-over chunk is written; re-raise a writer error."""
+        if self._pending is not None:
+            pending, self._pending = self._pending, None
+            pending.result()
+
+    def close(self) -> None:
+        """Write what is pending and stop the writer thread."""
+        self.wait()
+        self._pool.shutdown(wait=True)
+
+    def _write(self, buffer: np.ndarray, rows: int) -> Path:
+        data = buffer[:rows]
+        if self._prepare is not None:
+            self._prepare(data)
         arrays = []
         for i in range(len(self.columns)):
             col = data[:, i]
@@ -70,11 +110,11 @@ class ChunkWriter:
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-        self.rows = 0
         return path
 
     def discard_from(self, first_step: int) -> None:
         """Remove chunk files starting at or after ``first_step`` (before a resume)."""
+        self.wait()
         for f in self.directory.glob(f"{self.stream}-*.parquet*"):
             stem = f.name.split("-", 1)[1].split(".", 1)[0]
             if not stem.isdigit() or int(stem) >= first_step or f.name.endswith(".tmp"):

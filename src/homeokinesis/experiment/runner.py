@@ -169,7 +169,13 @@ class Simulation:
         if self.run_dir is not None:
             ts = self.run_dir / "timeseries"
             ts.mkdir(parents=True, exist_ok=True)
-            self.signals = ChunkWriter(ts, "signals", cols, cfg.chunk_steps // cfg.log_every)
+            self.signals = ChunkWriter(
+                ts,
+                "signals",
+                cols,
+                cfg.chunk_steps // cfg.log_every,
+                prepare=self._complete_observables,
+            )
             self.params = ChunkWriter(ts, "params", pcols, cfg.chunk_steps // cfg.param_log_every)
         else:
             self.signals = self.params = None
@@ -289,16 +295,18 @@ class Simulation:
         if threading.current_thread() is threading.main_thread():
             for sig_num in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig_num] = signal.signal(sig_num, request_stop)
+        # bound methods and arrays looked up once, not per step
+        io = [(a.robot.read_sensors, a.wiring.step, a.robot.write_motors, a.x, a.y) for a in agents]
         step = self.step
         try:
             while step < until and not stop[0]:
                 if step in events_at:
                     for e in events_at[step]:
                         self._apply_event(e)
-                for a in agents:
-                    a.robot.read_sensors(data, a.x)
-                    a.wiring.step(a.x, learn=learn, out=a.y)
-                    a.robot.write_motors(data, a.y)
+                for read, wire, write, x, y in io:
+                    read(data, x)
+                    wire(x, y, learn)
+                    write(data, y)
                 if sig is not None and step % log_every == 0:
                     mj_kinematics(model, data)  # observables of the state at step t
                     row[0] = step
@@ -334,6 +342,7 @@ class Simulation:
                 self.flush()
             if step % ckpt_every or self.interrupted:
                 self.checkpoint()
+            self.wait_for_logs()
             self._record_warnings()
 
     def mujoco_warnings(self) -> dict[str, int]:
@@ -367,17 +376,25 @@ class Simulation:
     def flush(self) -> None:
         """Write the buffered log rows as chunk files."""
         if self.signals is not None:
-            block = self.signals.buffer[: self.signals.rows]
-            for a in self.agents:
-                a.robot.complete_observables(block[:, a.obs_cols])
             self.signals.flush()
             self.params.flush()
+
+    def wait_for_logs(self) -> None:
+        """Block until every flushed log chunk is on disk."""
+        if self.signals is not None:
+            self.signals.wait()
+            self.params.wait()
+
+    def _complete_observables(self, block: np.ndarray) -> None:
+        for a in self.agents:
+            a.robot.complete_observables(block[:, a.obs_cols])
 
     # ---- checkpoints -----------------------------------------------------------------
     def checkpoint(self) -> Path:
         """Store everything needed to continue bit for bit; atomic (rename of a folder)."""
         if self.run_dir is None:
             raise HomeokinesisError("no run directory: cannot checkpoint")
+        self.wait_for_logs()  # a checkpoint never runs ahead of the logs on disk
         root = self.run_dir / "checkpoints"
         final = root / f"step-{self.step:010d}"
         tmp = root / f".tmp-step-{self.step:010d}"
