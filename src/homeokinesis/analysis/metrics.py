@@ -29,6 +29,7 @@ from homeokinesis.analysis.logs import (
     read_stream,
     stream_columns,
 )
+from homeokinesis.analysis.stamper import STAMPER_THRESHOLDS, stamper_metrics
 
 #: Motion onset: the windowed mean of |x| (mean over the joint channels of the absolute
 #: sensor value, i.e. the angular velocities scaled by the maximum speed) must stay
@@ -352,7 +353,11 @@ def compute_metrics(run_dir: str | Path) -> dict:
         "agents": {},
     }
     for a in agents:
-        out["agents"][a["prefix"]] = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every)
+        res = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every)
+        if a.get("robot") == "stamper":
+            res.update(stamper_metrics(a, sig, par, meta, log_every))
+            out["thresholds"] = {**THRESHOLDS, **STAMPER_THRESHOLDS}
+        out["agents"][a["prefix"]] = res
     pairs = {m.group(1): sig[m.group(0)] for c in wanted if (m := _CONTACTS.fullmatch(c))}
     if pairs:
         out["entanglement"] = {k: _entanglement(steps, v, log_every) for k, v in pairs.items()}
@@ -372,7 +377,16 @@ def write_metrics(run_dir: str | Path) -> dict:
     return metrics
 
 
-_OBSERVABLES = ("altitude_max", "altitude_min", "center_x", "center_y")
+_OBSERVABLES = (
+    "altitude_max",
+    "altitude_min",
+    "center_x",
+    "center_y",  # snake
+    "trunk_x",
+    "trunk_y",
+    "tilt_x",
+    "tilt_y",  # stamper
+)
 
 
 def agent_shape(agent: dict, names: list[str]) -> tuple[int, int]:

@@ -97,6 +97,16 @@ def make_plots(run_dir: str | Path) -> list[Path]:
         written.append(_figure7(out_dir, p, par["step"], C, A, meta))
     if snake and track_agents:
         written.append(_figure8(out_dir, p, steps, sig, track_agents))
+    if first.get("robot") == "stamper":
+        from homeokinesis.analysis.stamper import plot_stamper
+
+        hcols = [f"{p}/h{i}" for i in range(nm)]
+        spar = None
+        if has_stream(run_dir, "params") and set(pcols[: nm * ns] + hcols) <= set(
+            stream_columns(run_dir, "params")
+        ):
+            spar = read_stream(run_dir, "params", pcols[: nm * ns] + hcols)
+        written += plot_stamper(out_dir, first, sig, spar, meta)
     return written
 
 

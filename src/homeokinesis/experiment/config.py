@@ -15,10 +15,11 @@ from homeokinesis.config import param, validate
 from homeokinesis.controllers import HomeokineticConfig
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.snake import SnakeConfig
+from homeokinesis.robots.stamper import StamperConfig
 from homeokinesis.robots.world import Obstacle, WorldConfig
 from homeokinesis.wiring import NoiseConfig, WiringConfig
 
-ROBOTS = ("snake",)
+ROBOTS = ("snake", "stamper")
 EVENT_KINDS = ("move_body", "set_param", "add_obstacle", "remove_obstacle", "move_obstacle")
 
 
@@ -91,6 +92,7 @@ class RunConfig:
     learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
     world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     snake: SnakeConfig = param(default_factory=SnakeConfig, help="the snake's body")
+    stamper: StamperConfig = param(default_factory=StamperConfig, help="the rocking stamper's body")
     controller: HomeokineticConfig = param(
         default_factory=HomeokineticConfig, help="the controller of every agent"
     )
@@ -122,14 +124,11 @@ class RunConfig:
         if not prefixes or len(set(prefixes)) != len(prefixes):
             raise ConfigError(f"agents need distinct prefixes, got {prefixes}")
         if any(a.pos is not None or a.yaw is not None for a in self.agents):
-            default = SnakeConfig()
-            if (self.snake.start_pos, self.snake.start_yaw) != (
-                default.start_pos,
-                default.start_yaw,
-            ):
+            body, default = self.body, type(self.body)()
+            if (body.start_pos, body.start_yaw) != (default.start_pos, default.start_yaw):
                 raise ConfigError(
-                    "snake.start_pos/start_yaw would be overridden by agents[].pos/yaw; "
-                    "set the start in one place only"
+                    f"{self.robot}.start_pos/start_yaw would be overridden by "
+                    "agents[].pos/yaw; set the start in one place only"
                 )
         obstacles = {o.name for o in self.world.obstacles}
         for e in self.events:
@@ -149,6 +148,11 @@ class RunConfig:
                         f"event at step {e.step}: unknown controller setting {e.target!r}; "
                         f"valid: {valid}"
                     )
+
+    @property
+    def body(self) -> SnakeConfig | StamperConfig:
+        """The config of the robot in use (``snake`` or ``stamper``)."""
+        return getattr(self, self.robot)
 
     @property
     def substeps(self) -> int:
@@ -190,9 +194,77 @@ def _snake_cage() -> RunConfig:
     )
 
 
+# The corner of the stamper scenario: two perpendicular walls meeting at CORNER, away from
+# the start. Placed CORNER_DISTANCE from the corner along the diagonal, facing into it, the
+# two infrared rays hit the walls 4.4 cm away (value 0.82) instead of the floor 10 cm
+# away (0.59), and the trunk does not touch the walls at rest (measured; a closer
+# placement touches them).
+CORNER = (4.0, 4.0)
+CORNER_DISTANCE = 0.26
+_WALL_LENGTH, _WALL_THICKNESS, _WALL_HEIGHT = 1.5, 0.05, 0.3
+
+
+def _corner_walls() -> tuple[Obstacle, ...]:
+    cx, cy = CORNER
+    half_l, half_t, half_h = _WALL_LENGTH / 2, _WALL_THICKNESS / 2, _WALL_HEIGHT / 2
+    return (
+        Obstacle(
+            name="corner_wall_a",
+            pos=(cx - half_l, cy + half_t, half_h),
+            size=(half_l, half_t, half_h),
+        ),
+        Obstacle(
+            name="corner_wall_b",
+            pos=(cx + half_t, cy - half_l, half_h),
+            size=(half_t, half_l, half_h),
+        ),
+    )
+
+
+def _stamper_free() -> RunConfig:
+    # Section 3, Figure 2: free space, small random C with det L > 0 (re-drawn otherwise)
+    return RunConfig(
+        scenario="stamper-free",
+        robot="stamper",
+        steps=STAMPER_STEPS,
+        agents=(Placement(prefix="stamper0"),),
+        world=WorldConfig(obstacles=_corner_walls()),
+        controller=HomeokineticConfig(init="small-random", init_c_scale=0.1),
+    )
+
+
+# The paper's Figure 3 runs to about 1000 time units with the corner at 640 and the pull
+# back at 870; we keep those proportions over 30 000 control steps (300 s at 10 ms).
+STAMPER_STEPS = 30_000
+CORNER_STEP = 19_200  # 0.64 of the run
+BACK_STEP = 26_100  # 0.87 of the run
+
+
+def _stamper() -> RunConfig:
+    # Section 3, Figure 3: rocking in free space, put into a corner, pulled back
+    d = CORNER_DISTANCE / math.sqrt(2)
+    base = _stamper_free()
+    return dataclasses.replace(
+        base,
+        scenario="stamper",
+        events=(
+            Event(
+                step=CORNER_STEP,
+                kind="move_body",
+                agent="stamper0",
+                pos=(CORNER[0] - d, CORNER[1] - d),
+                yaw=math.pi / 4,
+            ),
+            Event(step=BACK_STEP, kind="move_body", agent="stamper0", pos=(0.0, 0.0), yaw=0.0),
+        ),
+    )
+
+
 SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
     "snake": (_snake, "the paper's snake (Sec. 4, Figs. 5-8) on a plane"),
     "snake-cage": (_snake_cage, "two snakes in a walled cage, each with its own controller"),
+    "stamper": (_stamper, "the rocking stamper (Sec. 3, Fig. 3): free space, a corner, back"),
+    "stamper-free": (_stamper_free, "the rocking stamper in free space (Sec. 3, Fig. 2)"),
 }
 
 

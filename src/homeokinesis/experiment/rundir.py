@@ -140,12 +140,20 @@ def _meta(cfg: RunConfig, sim: Simulation) -> dict[str, Any]:
                 "n_motors": a.robot.n_motors,
                 "channel_names": list(a.robot.joint_names),
                 "observable_names": list(a.robot.observable_names),
+                # e.g. the stamper's free-swing eigenfrequencies (controller off)
+                "characterization": _characterize(a.robot, cfg),
             }
             for a in sim.agents
         ],
+        "events": [to_mapping(e) for e in cfg.events],
         "signal_columns": sim.signal_columns,
         "param_columns": sim.param_columns,
     }
+
+
+def _characterize(robot: Any, cfg: RunConfig) -> dict[str, Any]:
+    probe = getattr(robot, "characterize", None)
+    return probe(cfg.world) if probe is not None else {}
 
 
 def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:

@@ -30,7 +30,9 @@ from homeokinesis.controllers import kernel as K
 from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment.config import Event, RunConfig
 from homeokinesis.experiment.logs import ChunkWriter
+from homeokinesis.robots.base import Robot
 from homeokinesis.robots.snake import Snake
+from homeokinesis.robots.stamper import Stamper
 from homeokinesis.robots.world import Obstacle, build_world, model_xml
 from homeokinesis.wiring import Wiring
 
@@ -42,7 +44,7 @@ class Agent:
     """One robot with its controller and wiring, and its slots in the log rows."""
 
     prefix: str
-    robot: Snake
+    robot: Robot
     controller: Homeokinetic
     wiring: Wiring
     x: np.ndarray  # (n,) view into the current signals row
@@ -55,16 +57,19 @@ class Agent:
     params: slice  # columns of C, h, A, b in the params row
 
 
-def make_robot(cfg: RunConfig, index: int) -> Snake:
+ROBOT_CLASSES: dict[str, type[Robot]] = {"snake": Snake, "stamper": Stamper}
+
+
+def make_robot(cfg: RunConfig, index: int) -> Robot:
     """The robot of agent ``index``, placed as the config says."""
     place = cfg.agents[index]
-    body = cfg.snake
     changes: dict[str, Any] = {}
     if place.pos is not None:
         changes["start_pos"] = place.pos
     if place.yaw is not None:
         changes["start_yaw"] = place.yaw
-    return Snake(dataclasses.replace(body, **changes), prefix=place.prefix)
+    body = dataclasses.replace(cfg.body, **changes)
+    return ROBOT_CLASSES[cfg.robot](body, prefix=place.prefix)
 
 
 def _event_obstacles(cfg: RunConfig) -> list[Obstacle]:
@@ -133,7 +138,7 @@ class Simulation:
         self._geom_agent = self._geom_owner(robots)
 
     # ---- logging layout --------------------------------------------------------------
-    def _build_logs(self, robots: list[Snake]) -> None:
+    def _build_logs(self, robots: list[Robot]) -> None:
         cols = ["step", "time"]
         pcols = ["step"]
         self._slots: dict[str, dict[str, slice]] = {}
@@ -180,7 +185,7 @@ class Simulation:
         else:
             self.signals = self.params = None
 
-    def _agent(self, robot: Snake, ctrl: Homeokinetic, wiring: Wiring) -> Agent:
+    def _agent(self, robot: Robot, ctrl: Homeokinetic, wiring: Wiring) -> Agent:
         s = self._slots[robot.prefix]
         lay = ctrl._layout
         o_st = lay["stats"][0]
@@ -200,7 +205,7 @@ class Simulation:
             params=s["params"],
         )
 
-    def _geom_owner(self, robots: list[Snake]) -> np.ndarray:
+    def _geom_owner(self, robots: list[Robot]) -> np.ndarray:
         """Agent index of every geom (-1: scenery), for counting contacts between agents."""
         owner = np.full(self.model.ngeom, -1, dtype=np.int64)
         for i, r in enumerate(robots):
@@ -236,11 +241,11 @@ class Simulation:
         else:
             self._apply_model_event(e)
 
-    def _move_robot(self, robot: Snake, x: float, y: float, yaw: float) -> None:
+    def _move_robot(self, robot: Robot, x: float, y: float, yaw: float) -> None:
         """Place the robot's centre at (x, y) with heading yaw, keeping its shape, at rest."""
         d = self.data
         q = d.qpos[robot.qpos_slice]
-        centre = d.xpos[robot.segment_body_ids].mean(axis=0)
+        centre = robot.centre(d)
         root = q[:3] - centre  # root position relative to the centre
         quat = q[3:7].copy()
         # rotate the body about the vertical axis through its centre by (yaw - heading)

@@ -23,12 +23,16 @@ class Robot(ABC):
         n_sensors: length of the sensor vector given to the controller.
         n_motors: length of the motor vector the controller returns.
         observable_names: names of the robot observables logged each step.
+        joint_names: names of the sensorimotor channels, in order.
+        segment_body_ids: ids of the robot's bodies (set by :meth:`bind`).
     """
 
     prefix: str
     n_sensors: int
     n_motors: int
     observable_names: tuple[str, ...]
+    joint_names: tuple[str, ...]
+    segment_body_ids: np.ndarray
 
     @abstractmethod
     def attach(self, spec: mujoco.MjSpec) -> None:
@@ -49,6 +53,11 @@ class Robot(ABC):
     @abstractmethod
     def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write the logged observables, ``out: (len(observable_names),)``."""
+
+    def centre(self, data: mujoco.MjData) -> np.ndarray:
+        """The point a scripted move places, (3,) world coordinates, m (default: the mean
+        of the robot's body positions ``segment_body_ids``)."""
+        return data.xpos[self.segment_body_ids].mean(axis=0)
 
     # The hot loop logs only the raw observables and derives the rest once per log chunk,
     # vectorised over its rows; a robot with nothing to derive keeps these defaults.

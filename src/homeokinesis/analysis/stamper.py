@@ -1,0 +1,215 @@
+"""Metrics and figures of the rocking stamper (paper Section 3, Figures 2 and 3).
+
+Computed from the files on disk. The run is split into phases at its scripted events
+(``meta.json`` lists them): phase 0 is free space up to the first event, phase 1 runs
+to the second event (the corner), phase 2 to the end (pulled back), and so on.
+
+Rocking is measured on the two infrared sensors: the oscillation amplitude at step k
+is half the peak-to-peak range of a sensor over the window [k, k + OSC_WINDOW_STEPS),
+the larger of the two sensors.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from homeokinesis.analysis.logs import agent_matrix, agent_vectors
+
+#: Window of the oscillation amplitude, control steps (1 s at 10 ms).
+OSC_WINDOW_STEPS = 100
+#: Amplitude (IR value units, values in [0, 1]) above which the body is said to rock.
+OSC_THRESHOLD = 0.1
+
+STAMPER_THRESHOLDS = {"OSC_WINDOW_STEPS": OSC_WINDOW_STEPS, "OSC_THRESHOLD": OSC_THRESHOLD}
+
+
+def window_amplitude(x: np.ndarray, window: int) -> np.ndarray:
+    """Half the peak-to-peak range over each window start, max over channels: (T - w + 1,)."""
+    if len(x) < window:
+        return np.zeros(0)
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    win = sliding_window_view(x, window, axis=0)  # (T - w + 1, n, w)
+    return ((win.max(axis=-1) - win.min(axis=-1)) / 2).max(axis=-1)
+
+
+def onset_in(amp: np.ndarray, start: int, stop: int, window: int) -> int | None:
+    """First row r in [start, stop) after which every window inside the phase rocks.
+
+    Windows starting at r.. stop - window are considered (those wholly in the phase).
+    None if the phase's last window is calm or the phase is shorter than a window.
+    """
+    last = stop - window
+    if last < start:
+        return None
+    seg = amp[start : last + 1]
+    calm = np.flatnonzero(seg <= OSC_THRESHOLD)
+    if len(calm) == 0:
+        return start
+    if calm[-1] == len(seg) - 1:
+        return None
+    return start + int(calm[-1]) + 1
+
+
+def dominant_frequency(x: np.ndarray, dt: float) -> float | None:
+    """Peak frequency (Hz) of the summed power spectra of the columns of x: (T, n)."""
+    if len(x) < 16:
+        return None
+    xc = x - x.mean(axis=0)
+    w = np.hanning(len(xc))[:, None]
+    power = (np.abs(np.fft.rfft(xc * w, axis=0)) ** 2).sum(axis=1)
+    freqs = np.fft.rfftfreq(len(xc), dt)
+    power[0] = 0.0
+    return float(freqs[int(np.argmax(power))])
+
+
+def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_every: int) -> dict:
+    """The stamper's metrics (see the README) for one agent of a run."""
+    p = agent["prefix"]
+    steps = sig["step"]
+    dt = float(meta.get("control_interval") or 0.01) * log_every
+    ns = int(agent["n_sensors"])
+    x = agent_vectors(sig, p, "x", ns)
+    window = max(1, math.ceil(OSC_WINDOW_STEPS / log_every))
+    amp = window_amplitude(x, window)
+    bounds = _phase_bounds(steps, meta)
+    res: dict = {}
+    onsets = []
+    for a, b in bounds:
+        r = onset_in(amp, a, b, window)
+        onsets.append(None if r is None else int(steps[r]))
+    res["oscillation_onset_step"] = onsets[0]
+    res["phase_onsets"] = onsets
+    event_steps = [int(steps[a]) for a, _ in bounds[1:]]
+    names = [("corner", 1), ("back", 2)]
+    for label, k in names:
+        if k < len(bounds):
+            a, b = bounds[k]
+            r = onset_in(amp, a, b, window)
+            stop = r if r is not None else min(b, len(amp))
+            res[f"calm_steps_after_{label}"] = int(np.sum(amp[a:stop] <= OSC_THRESHOLD)) * log_every
+            res[f"reonset_step_after_{label}"] = None if r is None else int(steps[r])
+            res[f"reonset_delay_after_{label}"] = (
+                None if r is None else int(steps[r]) - int(steps[a])
+            )
+    res["event_steps"] = event_steps
+
+    # the rocking phase of free space: from the onset to the first event (or the end)
+    a0, b0 = bounds[0]
+    r0 = onset_in(amp, a0, b0, window)
+    rock = slice(r0, b0) if r0 is not None else slice(0, 0)
+    res["dominant_frequency"] = dominant_frequency(x[rock], dt) if r0 is not None else None
+    res["rocking_amplitude"] = (
+        float(np.median(amp[r0 : b0 - window + 1]))
+        if r0 is not None and b0 - window + 1 > r0
+        else None
+    )
+    for key in ("tilt_x", "tilt_y"):
+        col = sig.get(f"{p}/{key}")
+        if col is not None and r0 is not None:
+            seg = col[rock]
+            res[f"rocking_{key}_amplitude"] = float(
+                (np.percentile(seg, 95) - np.percentile(seg, 5)) / 2
+            )
+    tx, ty = sig.get(f"{p}/trunk_x"), sig.get(f"{p}/trunk_y")
+    if tx is not None and ty is not None and len(steps):
+        xy = np.column_stack((tx, ty))
+        res["displacement"] = float(np.hypot(*(xy[b0 - 1] - xy[a0])))
+        res["displacement_whole_run"] = float(np.hypot(*(xy[-1] - xy[0])))
+        res["trunk_path_length"] = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+    char = agent.get("characterization") or {}
+    res["eigenfrequency"] = char
+    f = res["dominant_frequency"]
+    eig = [v for k, v in char.items() if k.endswith("_hz") and v]
+    res["frequency_ratio"] = (
+        None
+        if not f or not eig
+        else float(min((f / e for e in eig), key=lambda r: abs(math.log(r))))
+    )
+
+    if par is not None and f"{p}/C0_0" in par and r0 is not None:
+        nm = int(agent["n_motors"])
+        ps = par["step"]
+        C = agent_matrix(par, p, "C", nm, ns)
+        h = agent_vectors(par, p, "h", nm)
+        in_rock = (ps >= steps[r0]) & (ps < (steps[b0 - 1] + 1))
+        if in_rock.any():
+            Cm = C[in_rock].mean(axis=0)
+            res["c_rocking_mean"] = Cm.tolist()
+            if ns == 2:
+                d = np.abs(Cm[:, 0] - Cm[:, 1])
+                s = np.abs(Cm[:, 0] + Cm[:, 1])
+                res["c_row_difference_share"] = (d / np.maximum(d + s, 1e-12)).tolist()
+            rows = np.searchsorted(steps, ps[in_rock])
+            xs = x[np.minimum(rows, len(x) - 1)]
+            cx = np.einsum("tij,tj->ti", C[in_rock], xs)
+            res["sensor_mean"] = xs.mean(axis=0).tolist()
+            res["mean_Cx"] = cx.mean(axis=0).tolist()
+            res["mean_h"] = h[in_rock].mean(axis=0).tolist()
+            res["mean_z"] = (cx + h[in_rock]).mean(axis=0).tolist()
+        early = ps < (steps[r0] if r0 is not None else ps[-1] + 1)
+        res["c_abs_mean_first_100"] = float(np.abs(C[:10]).mean()) if len(C) else None
+        res["c_abs_mean_at_onset"] = float(np.abs(C[early][-1]).mean()) if early.any() else None
+    return res
+
+
+def _phase_bounds(steps: np.ndarray, meta: dict) -> list[tuple[int, int]]:
+    """Row ranges [a, b) of the phases between scripted events (move_body ones)."""
+    events = sorted({int(e["step"]) for e in meta.get("events") or [] if e["kind"] == "move_body"})
+    cuts = [int(np.searchsorted(steps, s)) for s in events if 0 < s <= int(steps[-1])]
+    edges = [0, *cuts, len(steps)]
+    return [(edges[i], edges[i + 1]) for i in range(len(edges) - 1)]
+
+
+def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: dict) -> list[Path]:
+    """Figure 2 (free space, from a low initialisation) and Figure 3 (through the events)."""
+    from homeokinesis.analysis.plots import _envelope, _new, _save
+
+    p = agent["prefix"]
+    ns, nm = int(agent["n_sensors"]), int(agent["n_motors"])
+    steps = sig["step"]
+    x = agent_vectors(sig, p, "x", ns)
+    bounds = _phase_bounds(steps, meta)
+    events = [int(steps[a]) for a, _ in bounds[1:]]
+    written = []
+    C = h = ps = None
+    if par is not None and f"{p}/C0_0" in par:
+        ps = par["step"]
+        C = agent_matrix(par, p, "C", nm, ns)
+        h = agent_vectors(par, p, "h", nm)
+    for name, stop, title in (
+        ("figure2.png", bounds[0][1], "Fig. 2: from a low initialisation, free space"),
+        ("figure3.png", len(steps), "Fig. 3: environment-sensitive behaviour"),
+    ):
+        if name == "figure3.png" and not events:
+            continue
+        fig = _new(2, 1, (11, 6.5), left=0.08, right=0.83, top=0.88, bottom=0.08)
+        ax_s, ax_p = fig.axes
+        t = steps[:stop]
+        for i in range(ns):
+            tt, vv = _envelope(t, x[:stop, i])
+            ax_s.plot(tt, vv, lw=0.6, label=f"IR {'left' if i == 0 else 'right'} (x{i})")
+        ax_s.set_ylabel("sensor value")
+        ax_s.set_title(f"{p}: infrared sensors")
+        ax_s.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+        if C is not None:
+            keep = ps <= (t[-1] if len(t) else 0)
+            for i in range(nm):
+                for j in range(ns):
+                    ax_p.plot(ps[keep], C[keep, i, j], lw=0.8, label=f"C{i}{j}")
+            for i in range(nm):
+                ax_p.plot(ps[keep], h[keep, i], lw=0.8, ls="--", label=f"H{i}")
+            ax_p.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+        ax_p.set_ylabel("controller parameter")
+        ax_p.set_xlabel("control step")
+        ax_p.set_title(f"{p}: controller matrix C and bias H")
+        for ax in (ax_s, ax_p):
+            for e in events:
+                if len(t) and e <= t[-1]:
+                    ax.axvline(e, color="k", ls=":", lw=1)
+        fig.suptitle(title)
+        written.append(_save(fig, out_dir / name))
+    return written
