@@ -299,3 +299,29 @@ def test_cli_rejects_bad_settings_naming_the_valid_ones(tmp_path):
     p = _cli("run", "snake", "--config", str(bad), cwd=tmp_path)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 2 and "'controler'" in err and "controller" in err
+
+
+def test_fused_step_gives_the_same_run_as_the_separate_calls(tmp_path):
+    cfg = small(steps=600, chunk_steps=300, checkpoint_every=600)
+    fused = rundir.create(cfg, tmp_path / "fused")
+    separate = rundir.create(cfg, tmp_path / "separate")
+    separate.fuse = False
+    for sim in (fused, separate):
+        sim.run(cfg.steps)
+    a, b = read_all(tmp_path / "fused", "signals"), read_all(tmp_path / "separate", "signals")
+    for k in a:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+    assert np.array_equal(fused.agents[0].controller.C, separate.agents[0].controller.C)
+
+
+def test_a_failing_step_keeps_the_logs_of_the_steps_before(tmp_path):
+    from homeokinesis.errors import SensorError
+
+    cfg = small(steps=600, chunk_steps=300, checkpoint_every=600)
+    sim = rundir.create(cfg, tmp_path / "r")
+    sim.run(450, final=False)
+    sim.data.qvel[:] = np.nan  # the physics "blew up"
+    with pytest.raises(SensorError, match="NaN"):
+        sim.run(600)
+    steps = read_all(tmp_path / "r", "signals")["step"]
+    assert np.array_equal(steps, np.arange(450))

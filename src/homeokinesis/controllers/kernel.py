@@ -370,6 +370,26 @@ def step_one(buf, ist, par, x, y_out, learn) -> int:
 
 
 @nb.njit(cache=True)
+def wired_step(src, divisor, noise, x, x_noisy, buf, ist, par, y, dst, gain, learn) -> int:
+    """One fused step for a robot whose sensors and motors are linear in two arrays.
+
+    x = src / divisor (the raw sensors, logged), x_noisy = x + noise (what the controller
+    sees), one controller step into y, then dst = y * gain. The same arithmetic as the
+    separate calls, so the results are identical to the bit; only the per-call cost of
+    four Python and numpy calls is saved. Nothing is written on a rejected input.
+    """
+    n = x.shape[0]
+    for i in range(n):
+        x[i] = src[i] / divisor
+        x_noisy[i] = x[i] + noise[i]
+    status = step_one(buf, ist, par, x_noisy, y, learn)
+    if status != NONFINITE_INPUT:  # OK, or a skipped input with the motors held
+        for k in range(y.shape[0]):
+            dst[k] = y[k] * gain
+    return status
+
+
+@nb.njit(cache=True)
 def step(buf, ist, par, x, learn):
     """Single-controller entry: returns (status, freshly allocated y: (m,))."""
     y_out = np.empty(ist[I_M])

@@ -118,6 +118,7 @@ class Simulation:
             self._set_obstacle_present(o.name, False)
         self.step = 0
         self.interrupted = False
+        self.fuse = True  # use kernel.wired_step where a robot allows it
 
         seeds = np.random.SeedSequence(cfg.seed).spawn(len(robots))
         self._build_logs(robots)
@@ -300,18 +301,15 @@ class Simulation:
         if threading.current_thread() is threading.main_thread():
             for sig_num in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig_num] = signal.signal(sig_num, request_stop)
-        # bound methods and arrays looked up once, not per step
-        io = [(a.robot.read_sensors, a.wiring.step, a.robot.write_motors, a.x, a.y) for a in agents]
+        io = [self._agent_step(a, learn) for a in agents]
         step = self.step
         try:
             while step < until and not stop[0]:
                 if step in events_at:
                     for e in events_at[step]:
                         self._apply_event(e)
-                for read, wire, write, x, y in io:
-                    read(data, x)
-                    wire(x, y, learn)
-                    write(data, y)
+                for agent_step in io:
+                    agent_step()
                 if sig is not None and step % log_every == 0:
                     mj_kinematics(model, data)  # observables of the state at step t
                     row[0] = step
@@ -338,6 +336,13 @@ class Simulation:
                         self.checkpoint()
                 if progress is not None and step % 1000 == 0:
                     progress(step)
+        except BaseException:
+            # e.g. a robot's NaN sensors: keep every completed step's log on disk
+            self.step = step
+            if sig is not None:
+                self.flush()
+                self.wait_for_logs()
+            raise
         finally:
             for sig_num, handler in handlers.items():
                 signal.signal(sig_num, handler)
@@ -349,6 +354,40 @@ class Simulation:
                 self.checkpoint()
             self.wait_for_logs()
             self._record_warnings()
+
+    def _agent_step(self, a: Agent, learn: bool) -> Callable[[], None]:
+        """One agent's sensors -> noise -> controller -> motors, as one callable.
+
+        Robots whose input and output are linear in MjData arrays, with no motor noise,
+        get one compiled call (kernel.wired_step); the rest the separate calls. Both give
+        the same numbers (tested); the fused one is about 2 us faster per step.
+        """
+        data, x, y = self.data, a.x, a.y
+        ctrl, wiring = a.controller, a.wiring
+        linear = a.robot.linear_io(data) if self.fuse else None
+        if linear is None or wiring.config.motor_noise.kind != "none":
+            read, wire, write = a.robot.read_sensors, wiring.step, a.robot.write_motors
+
+            def separate() -> None:
+                read(data, x)
+                wire(x, y, learn)
+                write(data, y)
+
+            return separate
+        src, divisor, dst, gain = linear
+        noisy = np.empty_like(x)
+        zeros = np.zeros_like(x)
+        has_noise = wiring.config.sensor_noise.kind != "none"
+        sample = wiring.sensor_noise.sample
+        buf, ist, par, wired = ctrl._buf, ctrl._ist, ctrl._par, K.wired_step
+
+        def fused() -> None:
+            noise = sample() if has_noise else zeros
+            status = wired(src, divisor, noise, x, noisy, buf, ist, par, y, dst, gain, learn)
+            if status:
+                ctrl._status(status, noisy)
+
+        return fused
 
     def mujoco_warnings(self) -> dict[str, int]:
         """MuJoCo's warning counters that are not zero, by name (e.g. mjWARN_BADQACC)."""

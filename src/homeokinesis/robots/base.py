@@ -54,6 +54,12 @@ class Robot(ABC):
     def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write the logged observables, ``out: (len(observable_names),)``."""
 
+    def linear_io(self, data: mujoco.MjData) -> tuple[np.ndarray, float, np.ndarray, float] | None:
+        """For robots with x = src / divisor and dst = y * gain on arrays of ``data``:
+        (src view, divisor, dst view, gain), so the runner can fuse a step into one
+        compiled call. None (the default): use read_sensors and write_motors."""
+        return None
+
     def centre(self, data: mujoco.MjData) -> np.ndarray:
         """The point a scripted move places, (3,) world coordinates, m (default: the mean
         of the robot's body positions ``segment_body_ids``)."""

@@ -344,6 +344,12 @@ class Snake(Robot):
             self._views(data)
         np.multiply(y, self.config.max_speed, out=self._ctrl)
 
+    def linear_io(self, data: mujoco.MjData) -> tuple[np.ndarray, float, np.ndarray, float]:
+        """Sensors qvel / max_speed and motors y * max_speed, as views of ``data``."""
+        if data is not self._data:
+            self._views(data)
+        return self._qvel_hinges, self.config.max_speed, self._ctrl, self.config.max_speed
+
     @property
     def n_raw_observables(self) -> int:
         """The segment centres (3 per segment) are observed; the rest is derived."""
