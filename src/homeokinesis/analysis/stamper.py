@@ -119,7 +119,8 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
         xy = np.column_stack((tx, ty))
         res["displacement"] = float(np.hypot(*(xy[b0 - 1] - xy[a0])))
         res["displacement_whole_run"] = float(np.hypot(*(xy[-1] - xy[0])))
-        res["trunk_path_length"] = float(np.sum(np.hypot(*np.diff(xy, axis=0).T)))
+        # in free space only: the scripted moves are jumps of metres, not walking
+        res["trunk_path_length"] = float(np.sum(np.hypot(*np.diff(xy[a0:b0], axis=0).T)))
     char = agent.get("characterization") or {}
     res["eigenfrequency"] = char
     f = res["dominant_frequency"]

@@ -229,7 +229,13 @@ def _stamper_free() -> RunConfig:
         steps=STAMPER_STEPS,
         agents=(Placement(prefix="stamper0"),),
         world=WorldConfig(obstacles=_corner_walls()),
-        controller=HomeokineticConfig(init="small-random", init_c_scale=0.1),
+        # Updates clipped to 0.01 per element and step (issue 4 note, seeds 0-4): with
+        # LpzRobots' 0.1 two of five seeds pinned a pole at its limit (a servo saturated
+        # in 61-82 % of the steps) and never rocked for good; with 0.01 all five rock,
+        # near the eigenfrequency, with no lasting saturation; 0.005 lost one seed again.
+        controller=HomeokineticConfig(
+            init="small-random", init_c_scale=0.1, clip_c=0.01, clip_h=0.01
+        ),
     )
 
 
