@@ -146,7 +146,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
-SWEEP_COLUMNS = (
+SNAKE_COLUMNS = (
     ("onset", lambda m: m.get("motion_onset_step")),
     ("offC before", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("before_onset")),
     ("offC after", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("after_onset")),
@@ -160,6 +160,20 @@ SWEEP_COLUMNS = (
     ("flip", lambda m: m.get("flip_fraction")),
     ("sat max", lambda m: m.get("saturation_fraction_max")),
 )
+STAMPER_COLUMNS = (
+    ("onset", lambda m: m.get("oscillation_onset_step")),
+    ("corner calm", lambda m: m.get("calm_steps_after_corner")),
+    ("corner re-onset after", lambda m: m.get("reonset_delay_after_corner")),
+    ("back calm", lambda m: m.get("calm_steps_after_back")),
+    ("back re-onset after", lambda m: m.get("reonset_delay_after_back")),
+    ("dominant Hz", lambda m: m.get("dominant_frequency")),
+    ("ratio to eigen", lambda m: m.get("frequency_ratio")),
+    ("amplitude", lambda m: m.get("rocking_amplitude")),
+    ("displacement", lambda m: m.get("displacement")),
+    ("flip", lambda m: m.get("flip_fraction")),
+    ("sat max", lambda m: m.get("saturation_fraction_max")),
+)
+SWEEP_COLUMNS = {"snake": SNAKE_COLUMNS, "stamper": STAMPER_COLUMNS}
 
 
 def _seeds(text: str) -> list[int]:
@@ -173,6 +187,7 @@ def _seeds(text: str) -> list[int]:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment.config import scenario
     from homeokinesis.experiment.sweep import run_seeds
 
     settings = []
@@ -193,12 +208,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
         plots=args.plots,
     )
-    head = ["seed", *(name for name, _ in SWEEP_COLUMNS)]
+    columns = SWEEP_COLUMNS[scenario(args.scenario).robot]
+    head = ["seed", *(name for name, _ in columns)]
     print(" | ".join(head))
     print(" | ".join("---" for _ in head))
     for seed, m in zip(seeds, results):
         cells = [str(seed)]
-        for _, get in SWEEP_COLUMNS:
+        for _, get in columns:
             v = get(m)
             cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else str(v))
         print(" | ".join(cells))
