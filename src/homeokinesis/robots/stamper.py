@@ -127,13 +127,15 @@ class StamperConfig:
         default=0.1,
         metadata={"help": "damping of the trunk's free joint (rolling resistance), N m s/rad"},
     )
-    # The rays start on the rim, 0.09 m above the floor at rest, and are 28 degrees off
-    # vertical: d = 0.102 m and x = 0.59 at rest. A roll of +-0.2 rad moves the two values
-    # to 0.44 and 0.68, opposite ways; pitching moves both the same way (0.41 at -0.2 rad,
-    # 0.72 at +0.2 rad); at +-0.4 rad the far one reads 0.17. 0.25 m is about the reach of
-    # a Sharp GP2D120 (4-30 cm), the kind of IR sensor small robots carry.
+    # The rays start on the rim, 0.09 m above the floor at rest. Tilted 1.0 rad outward
+    # (and 0.2 rad forward) they look "down and slightly sideways" far enough to see walls
+    # next to the robot: in the corner scenario the rays hit the walls instead of the
+    # floor from about 0.3 m away. With the first design (0.45 rad, range 0.25 m) the
+    # walls were seen only within ~5 cm and the rocking robot pushed itself out of that
+    # zone within a second, so the corner changed nothing (measured, issue 4 note).
+    # 0.5 m is about the reach of a Sharp GP2Y0A21 (10-80 cm).
     ir_range: float = field(
-        default=0.25, metadata={"help": "IR sensor range: value 0 at and beyond it, m"}
+        default=0.5, metadata={"help": "IR sensor range: value 0 at and beyond it, m"}
     )
     ir_exponent: float = field(
         default=1.0, metadata={"help": "IR characteristic ((range - d) / range) ** exponent"}
@@ -142,7 +144,7 @@ class StamperConfig:
         default=0.6, metadata={"help": "IR sensors on the rim, +- rad from straight ahead"}
     )
     ir_tilt_out: float = field(
-        default=0.45, metadata={"help": "IR rays' tilt from vertical, sideways outward, rad"}
+        default=1.0, metadata={"help": "IR rays' tilt from vertical, sideways outward, rad"}
     )
     ir_tilt_forward: float = field(
         default=0.2, metadata={"help": "IR rays' tilt from vertical, forward, rad"}
