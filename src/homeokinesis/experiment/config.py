@@ -228,7 +228,7 @@ def _stamper_free() -> RunConfig:
         robot="stamper",
         steps=STAMPER_STEPS,
         agents=(Placement(prefix="stamper0"),),
-        world=WorldConfig(obstacles=_corner_walls()),
+        world=WorldConfig(obstacles=_corner_walls(), camera_distance=1.6),
         # Updates clipped to 0.01 per element and step (issue 4 note, seeds 0-4): with
         # LpzRobots' 0.1 two of five seeds pinned a pole at its limit (a servo saturated
         # in 61-82 % of the steps) and never rocked for good; with 0.01 all five rock,

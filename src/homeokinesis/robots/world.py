@@ -94,11 +94,17 @@ class WorldConfig:
         default=True,
         metadata={"help": "add a camera 'track' that follows the robots' centre of mass"},
     )
+    camera_distance: float = field(
+        default=8.6,
+        metadata={"help": "distance of the tracking camera from the robots' centre, m"},
+    )
     offscreen_size: tuple[int, int] = field(
         default=(1280, 720), metadata={"help": "largest off-screen render size (width, height), px"}
     )
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.camera_distance) and self.camera_distance > 0):
+            raise ConfigError(f"camera_distance must be > 0 m, got {self.camera_distance}")
         if not (math.isfinite(self.timestep) and self.timestep > 0):
             raise ConfigError(f"timestep must be > 0 s, got {self.timestep}")
         if self.integrator not in _INTEGRATORS:
@@ -264,7 +270,8 @@ def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig) -> None:
         world.add_camera(
             name="track",
             mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
-            pos=[0.0, -7.0, 5.0],
+            # behind and above, looking down at about 35 degrees
+            pos=[0.0, -0.814 * config.camera_distance, 0.581 * config.camera_distance],
             xyaxes=[1.0, 0.0, 0.0, 0.0, 0.6, 0.8],
         )
     if config.cage_half_size is not None:
