@@ -96,6 +96,16 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
                 None if r is None else int(steps[r]) - int(steps[a])
             )
     res["event_steps"] = event_steps
+    tx, ty = sig.get(f"{p}/trunk_x"), sig.get(f"{p}/trunk_y")
+    if tx is not None and ty is not None:
+        # how far the robot travelled from where a move put it, by the end of that phase
+        # (a robot that rocks itself out of the corner no longer sees the walls)
+        for label, k in names:
+            if k < len(bounds) and bounds[k][1] - bounds[k][0] > 1:
+                a, b = bounds[k]
+                res[f"distance_moved_after_{label}"] = float(
+                    np.hypot(tx[b - 1] - tx[a], ty[b - 1] - ty[a])
+                )
 
     # the rocking phase of free space: from the onset to the first event (or the end)
     a0, b0 = bounds[0]
