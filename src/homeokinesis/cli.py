@@ -224,16 +224,30 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.config import describe
-    from homeokinesis.experiment.config import ROBOTS, SCENARIOS, RunConfig
+    from homeokinesis.experiment.config import ROBOTS, SCENARIOS, scenario
 
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
         print(f"  {name:<14} {text}")
     print(f"robots: {', '.join(ROBOTS)}")
     if args.settings:
-        print("\nsettings (use --set key=value; nested with dots, e.g. controller.eps_c=0.2):")
-        for name, typ, default, text in describe(RunConfig):
-            print(f"  {name:<18} {typ:<22} {default!s:<12} {text}")
+        import dataclasses
+
+        print(
+            f"\nsettings of scenario {args.scenario!r} (use --set key=value; nested with "
+            "dots, e.g. controller.eps_c=0.2):"
+        )
+        base = scenario(args.scenario)
+
+        def show(obj: Any, prefix: str) -> None:
+            for name, typ, _default, text in describe(type(obj)):
+                value = getattr(obj, name)
+                if dataclasses.is_dataclass(value):
+                    show(value, f"{prefix}{name}.")
+                else:
+                    print(f"  {prefix + name:<30} {typ:<22} {value!s:<14} {text}")
+
+        show(base, "")
     return 0
 
 
@@ -315,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     li = sub.add_parser("list", help="list scenarios and robots")
     li.add_argument("--settings", action="store_true", help="also list the run settings")
+    li.add_argument("--scenario", default="snake", help="whose settings --settings lists")
     li.set_defaults(func=_cmd_list)
 
     d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")
