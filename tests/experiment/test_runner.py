@@ -325,3 +325,14 @@ def test_a_failing_step_keeps_the_logs_of_the_steps_before(tmp_path):
         sim.run(600)
     steps = read_all(tmp_path / "r", "signals")["step"]
     assert np.array_equal(steps, np.arange(450))
+
+
+def test_list_shows_every_nested_setting_of_a_scenario(capsys):
+    from homeokinesis.cli import main
+
+    assert main(["list", "--settings", "--scenario", "stamper"]) == 0
+    out = capsys.readouterr().out
+    assert "stamper-free" in out and "snake-cage" in out
+    line = next(x for x in out.splitlines() if x.strip().startswith("controller.clip_c "))
+    assert "0.01" in line
+    assert any(x.strip().startswith("wiring.sensor_noise.kind ") for x in out.splitlines())
