@@ -103,6 +103,16 @@ def test_obstacles_are_placed_boxes() -> None:
     np.testing.assert_allclose(model.geom_size[g], obstacle.size)
 
 
+def test_obstacle_yaw_turns_the_box_about_the_vertical() -> None:
+    obstacle = Obstacle(name="wall", pos=(0.0, 0.0, 0.3), size=(1.0, 0.05, 0.3), yaw=np.pi / 2)
+    _, model = build_world([], WorldConfig(obstacles=(obstacle,)))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "wall")
+    long_axis = data.geom_xmat[g].reshape(3, 3)[:, 0]  # the box's x axis in the world
+    np.testing.assert_allclose(long_axis, [0.0, 1.0, 0.0], atol=1e-12)
+
+
 @pytest.mark.parametrize(
     "kwargs",
     [

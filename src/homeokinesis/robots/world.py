@@ -37,11 +37,13 @@ class Obstacle:
         name: geom name, unique in the world.
         pos: centre of the box in world coordinates, m.
         size: box half-sizes along x, y, z, m (all > 0).
+        yaw: rotation about the vertical axis, rad.
     """
 
     name: str
     pos: tuple[float, float, float]
     size: tuple[float, float, float]
+    yaw: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.name:
@@ -50,6 +52,8 @@ class Obstacle:
             raise ConfigError(
                 f"Obstacle {self.name!r}: pos must be 3 finite numbers, got {self.pos}"
             )
+        if not math.isfinite(self.yaw):
+            raise ConfigError(f"Obstacle {self.name!r}: yaw must be finite, got {self.yaw}")
         if len(self.size) != 3 or not all(math.isfinite(v) and v > 0 for v in self.size):
             raise ConfigError(
                 f"Obstacle {self.name!r}: size must be 3 positive half-sizes in m, got {self.size}"
@@ -282,6 +286,7 @@ def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig) -> None:
             type=mujoco.mjtGeom.mjGEOM_BOX,
             pos=list(obstacle.pos),
             size=list(obstacle.size),
+            quat=[math.cos(obstacle.yaw / 2), 0.0, 0.0, math.sin(obstacle.yaw / 2)],
             rgba=list(_OBSTACLE_RGBA),
         )
 
