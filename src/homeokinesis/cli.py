@@ -21,6 +21,17 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def _settings(items: list[str] | None) -> list[tuple[str, str]]:
+    """The ``--set key=value`` arguments as (key, value text) pairs."""
+    out = []
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise HomeokinesisError(f"--set needs key=value, got {item!r}")
+        out.append((key.strip(), value.strip()))
+    return out
+
+
 def _run_config(args: argparse.Namespace):
     from homeokinesis.config import from_mapping, parse_value, replace_path, to_mapping
     from homeokinesis.experiment.config import RunConfig, scenario
@@ -29,11 +40,8 @@ def _run_config(args: argparse.Namespace):
     cfg = scenario(args.scenario)
     if args.config:
         cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), load_config_file(args.config)))
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise HomeokinesisError(f"--set needs key=value, got {item!r}")
-        cfg = replace_path(cfg, key.strip(), parse_value(value.strip()))
+    for key, value in _settings(args.set):
+        cfg = replace_path(cfg, key, parse_value(value))
     for key in ("steps", "seed"):
         if getattr(args, key) is not None:
             cfg = replace_path(cfg, key, getattr(args, key))
@@ -190,12 +198,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     from homeokinesis.experiment.config import scenario
     from homeokinesis.experiment.sweep import run_seeds
 
-    settings = []
-    for item in args.set or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise HomeokinesisError(f"--set needs key=value, got {item!r}")
-        settings.append((key.strip(), value.strip()))
+    settings = _settings(args.set)
     seeds = _seeds(args.seeds)
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{args.scenario}-{stamp}"
