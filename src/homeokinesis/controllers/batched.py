@@ -111,7 +111,7 @@ class BatchedHomeokinetic:
 
     def member(self, r: int) -> Homeokinetic:
         """A standalone copy of member r (same state; continues as the batch would)."""
-        c = Homeokinetic(self.n_sensors, self.n_motors, config=self.config)
+        c = Homeokinetic._blank(self.n_sensors, self.n_motors, self.config, seed=None)
         c._buf[:] = self._buf[r]
         c._ist[:] = self._ist[r]
         return c

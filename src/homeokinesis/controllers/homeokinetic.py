@@ -10,6 +10,7 @@ the pure rule in :mod:`.rule`. Per step, with the sensor vector x_t:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -398,19 +399,26 @@ class Homeokinetic:
             np.savez(f, buf=self._buf, ist=self._ist, meta=np.array(json.dumps(meta)))
 
     @classmethod
-    def _from_saved(cls, meta: dict[str, Any], buf: np.ndarray, ist: np.ndarray) -> Homeokinetic:
+    def _blank(
+        cls, n_sensors: int, n_motors: int, config: HomeokineticConfig, seed: int | None
+    ) -> Homeokinetic:
+        """A controller with ``config`` whose state is about to be overwritten: no init
+        draws are made (they would be discarded), whatever the init mode."""
         ctrl = cls(
-            meta["n_sensors"],
-            meta["n_motors"],
-            config=from_mapping(HomeokineticConfig, meta["config"]),
-            seed=meta["seed"],
-            C=None
-            if meta["config"]["init"] != "explicit"
-            else np.zeros((meta["n_motors"], meta["n_sensors"])),
-            A=None
-            if meta["config"]["init"] != "explicit"
-            else np.zeros((meta["n_sensors"], meta["n_motors"])),
+            n_sensors,
+            n_motors,
+            config=dataclasses.replace(config, init="explicit"),
+            seed=seed,
+            C=np.zeros((n_motors, n_sensors)),
+            A=np.zeros((n_sensors, n_motors)),
         )
+        ctrl.config = config
+        return ctrl
+
+    @classmethod
+    def _from_saved(cls, meta: dict[str, Any], buf: np.ndarray, ist: np.ndarray) -> Homeokinetic:
+        config = from_mapping(HomeokineticConfig, meta["config"])
+        ctrl = cls._blank(meta["n_sensors"], meta["n_motors"], config, meta["seed"])
         if buf.shape != ctrl._buf.shape or ist.shape != ctrl._ist.shape:
             raise HomeokinesisError("saved controller state does not match its configuration")
         ctrl._buf[:] = buf
