@@ -308,3 +308,14 @@ def test_batched_members_equal_single_controllers():
     assert np.array_equal(batch._buf, buf)
     with pytest.raises(SensorError, match="shape"):
         batch.step(np.zeros((B, n + 1)))
+
+
+def test_save_load_of_an_explicitly_initialised_controller(tmp_path):
+    C = np.array([[0.3, 0.1], [-0.1, 0.4]])
+    a = Homeokinetic(2, 2, init="explicit", C=C, A=np.eye(2), seed=None)
+    _drive(a, 50)
+    a.save(tmp_path / "e.npz")
+    b = load_controller(tmp_path / "e.npz")
+    assert b.config.init == "explicit" and b.config == a.config
+    for x in np.random.default_rng(1).normal(size=(20, 2)):
+        assert np.array_equal(a.step(x), b.step(x))
