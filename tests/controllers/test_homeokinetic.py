@@ -319,3 +319,14 @@ def test_save_load_of_an_explicitly_initialised_controller(tmp_path):
     assert b.config.init == "explicit" and b.config == a.config
     for x in np.random.default_rng(1).normal(size=(20, 2)):
         assert np.array_equal(a.step(x), b.step(x))
+
+
+def test_diagonal_init_takes_per_channel_model_gains():
+    c = Homeokinetic(3, 3, init="diagonal", init_a_gains=(0.9, 0.5, 0.5))
+    np.testing.assert_array_equal(c.A, np.diag([0.9, 0.5, 0.5]))
+    r = Homeokinetic(4, 2, init="diagonal", init_a_gains=[0.7, 0.3])  # a list is fine
+    np.testing.assert_array_equal(r.A, np.eye(4, 2) * [0.7, 0.3])
+    with pytest.raises(ConfigError, match="min\\(n, m\\) = 3"):
+        Homeokinetic(3, 3, init_a_gains=(1.0, 1.0))
+    with pytest.raises(ConfigError, match="init_a_gains"):
+        Homeokinetic(2, 2, init_a_gains=(1.0, float("nan")))

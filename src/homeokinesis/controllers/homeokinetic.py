@@ -59,6 +59,9 @@ class HomeokineticConfig:
     )
     init_c_scale: float = param(0.05, "size of the initial random entries of C", ge=0.0)
     init_a_gain: float = param(1.0, "diagonal of the initial world model A", gt=0.0)
+    init_a_gains: tuple[float, ...] = param(
+        (), "per-channel diagonal of the initial A (min(n, m) values); empty: init_a_gain"
+    )
     init_max_draws: int = param(100, "small-random: draws of C until det > 0", ge=1)
     skip_nonfinite: bool = param(
         False, "on NaN/Inf input hold the motors and count a skipped step instead of raising"
@@ -66,6 +69,8 @@ class HomeokineticConfig:
 
     def __post_init__(self) -> None:
         validate(self)
+        if not all(np.isfinite(g) and g != 0 for g in self.init_a_gains):
+            raise ConfigError(f"init_a_gains must be finite and non-zero: {self.init_a_gains}")
 
 
 def _det_sign_check(C: np.ndarray, A: np.ndarray) -> float:
@@ -142,7 +147,15 @@ class Homeokinetic:
         n, m, cfg, rng = self.n_sensors, self.n_motors, self.config, self._rng
         if cfg.init == "explicit" and (C is None or A is None):
             raise ConfigError("init='explicit' needs the matrices C (m x n) and A (n x m)")
-        A0 = np.eye(n, m) * cfg.init_a_gain
+        if cfg.init_a_gains:
+            if len(cfg.init_a_gains) != min(n, m):
+                raise ConfigError(
+                    f"init_a_gains has {len(cfg.init_a_gains)} values; it needs min(n, m) = "
+                    f"{min(n, m)}, one per channel"
+                )
+            A0 = _pad(np.diag(np.asarray(cfg.init_a_gains, dtype=np.float64)), n, m)
+        else:
+            A0 = np.eye(n, m) * cfg.init_a_gain
         if cfg.init == "identity":
             C0 = np.eye(m, n)
         elif cfg.init == "diagonal":
@@ -302,6 +315,7 @@ class Homeokinetic:
             "init",
             "init_c_scale",
             "init_a_gain",
+            "init_a_gains",
             "init_max_draws",
         }
         if name in fixed:
