@@ -133,6 +133,8 @@ class Controller(Protocol):
 
     def step(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray: ...
 
+    def step_no_learning(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray: ...
+
     def set_sent_motors(self, y_sent: np.ndarray) -> None: ...
 
 
@@ -167,7 +169,7 @@ class Wiring:
             np.add(x, self.sensor_noise.sample(), out=self._noisy_x)
             x = self._noisy_x
         ctrl = self.controller
-        y = ctrl.step(x, out) if learn else ctrl.step_no_learning(x, out)  # type: ignore[call-arg]
+        y = ctrl.step(x, out) if learn else ctrl.step_no_learning(x, out)
         if self._has_motor_noise:
             y += self.motor_noise.sample()
             np.clip(y, -1.0, 1.0, out=y)
