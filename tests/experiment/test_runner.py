@@ -336,3 +336,15 @@ def test_list_shows_every_nested_setting_of_a_scenario(capsys):
     line = next(x for x in out.splitlines() if x.strip().startswith("controller.clip_c "))
     assert "0.01" in line
     assert any(x.strip().startswith("wiring.sensor_noise.kind ") for x in out.splitlines())
+
+
+def test_a_failing_chunk_write_is_reported_not_lost(tmp_path):
+    from homeokinesis.experiment.logs import ChunkWriter
+
+    w = ChunkWriter(tmp_path / "missing-dir", "signals", ["step", "a"], 4)
+    row = w.next_row()
+    row[:] = (0, 1.0)
+    w.flush()
+    with pytest.raises(OSError):
+        w.wait()
+    w.wait()  # reported once

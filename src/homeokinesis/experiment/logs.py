@@ -9,8 +9,8 @@ at any moment leaves only complete, readable chunk files.
 from __future__ import annotations
 
 import os
+import threading
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -60,19 +60,15 @@ class ChunkWriter:
         self.rows = 0
         self._prepare = prepare
         self._int_cols = [i for i, c in enumerate(columns) if c.startswith(INT_COLUMNS_PREFIXES)]
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"log-{stream}")
-        self._pending: Future | None = None
+        # one short-lived thread per chunk (one per chunk_rows steps): nothing to shut down
+        self._pending: threading.Thread | None = None
+        self._error: BaseException | None = None
 
     def next_row(self) -> np.ndarray:
         """The next row to fill, (n_columns,), a view into the buffer."""
         row = self.buffer[self.rows]
         self.rows += 1
         return row
-
-    @property
-    def full(self) -> bool:
-        """Whether the buffer holds a whole chunk."""
-        return self.rows == len(self.buffer)
 
     def flush(self) -> None:
         """Hand the buffered rows to the writer thread (one chunk file); no-op if empty."""
@@ -82,18 +78,25 @@ class ChunkWriter:
         filled, rows = self.buffer, self.rows
         self.buffer, self._spare = self._spare, filled
         self.rows = 0
-        self._pending = self._pool.submit(self._write, filled, rows)
+        self._pending = threading.Thread(
+            target=self._write_catching, args=(filled, rows), name=f"log-{self.stream}"
+        )
+        self._pending.start()
 
     def wait(self) -> None:
         """Block until every handed-over chunk is written; re-raise a writer error."""
         if self._pending is not None:
             pending, self._pending = self._pending, None
-            pending.result()
+            pending.join()
+        if self._error is not None:
+            error, self._error = self._error, None
+            raise error
 
-    def close(self) -> None:
-        """Write what is pending and stop the writer thread."""
-        self.wait()
-        self._pool.shutdown(wait=True)
+    def _write_catching(self, buffer: np.ndarray, rows: int) -> None:
+        try:
+            self._write(buffer, rows)
+        except BaseException as exc:  # handed to the loop's thread by wait()
+            self._error = exc
 
     def _write(self, buffer: np.ndarray, rows: int) -> Path:
         data = buffer[:rows]
