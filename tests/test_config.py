@@ -39,6 +39,27 @@ def test_nested_paths_and_set_values():
     assert nested.motor_noise == NoiseConfig(kind="white-normal")
 
 
+def test_an_index_part_sets_one_entry_of_a_tuple_of_settings():
+    from homeokinesis.experiment.config import scenario
+
+    cfg = scenario("stamper")
+    moved = replace_path(cfg, "events.0.pos", parse_value("[3.8, 3.7]"))
+    assert moved.events[0].pos == (3.8, 3.7)
+    assert moved.events[1] == cfg.events[1] and cfg.events[0].pos != (3.8, 3.7)
+    wall = replace_path(cfg, "world.obstacles.1.size", [0.1, 0.2, 0.3])
+    assert wall.world.obstacles[1].size == (0.1, 0.2, 0.3)
+    assert wall.world.obstacles[0] == cfg.world.obstacles[0]
+    for path, match in [
+        ("events.2.pos", "events has 2 entries, valid indices 0-1"),
+        ("events.first.pos", "valid indices 0-1"),
+        ("events.0", "name a setting of the entry"),
+        ("events.0.when", "valid keys: step, kind"),
+        ("events.1.kind", "choices|one of"),
+    ]:
+        with pytest.raises(ConfigError, match=match):
+            replace_path(cfg, path, "jump" if path.endswith("kind") else 1)
+
+
 def test_parse_value_reads_toml_literals():
     assert parse_value("0.5") == 0.5
     assert parse_value("true") is True

@@ -185,6 +185,8 @@ def parse_value(text: str) -> Any:
 def replace_path(obj: T, path: str, value: Any) -> T:
     """A copy of the nested dataclass ``obj`` with the dotted ``path`` set to ``value``.
 
+    An integer part indexes a tuple of settings: ``events.1.step``, ``world.obstacles.0.pos``.
+
     Raises:
         ConfigError: if any part of ``path`` is not a field, naming the valid keys.
     """
@@ -193,6 +195,22 @@ def replace_path(obj: T, path: str, value: Any) -> T:
     if head not in field_names(cls):
         raise _unknown(head, cls, "")
     current = getattr(obj, head)
+    if rest and isinstance(current, tuple) and current and dataclasses.is_dataclass(current[0]):
+        # a tuple of settings (agents, events, obstacles): the next part is an index
+        index, _, tail = rest.partition(".")
+        if not (index.isdigit() and int(index) < len(current)):
+            raise ConfigError(
+                f"{head}.{index}: {head} has {len(current)} entries, valid indices "
+                f"0-{len(current) - 1} (got {path!r})"
+            )
+        if not tail:
+            raise ConfigError(f"{head}.{index}: name a setting of the entry (got {path!r})")
+        i = int(index)
+        try:
+            item = replace_path(current[i], tail, value)
+        except ConfigError as exc:
+            raise ConfigError(f"{head}.{i}.{exc}") from None
+        return dataclasses.replace(obj, **{head: (*current[:i], item, *current[i + 1 :])})
     if rest:
         if not dataclasses.is_dataclass(current):
             raise ConfigError(f"{head!r} of {cls.__name__} has no sub-settings (got {path!r})")
