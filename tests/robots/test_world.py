@@ -61,6 +61,17 @@ def test_empty_world_has_named_floor_lights_and_camera() -> None:
     np.testing.assert_allclose(model.opt.gravity, [0.0, 0.0, -9.81])
 
 
+def test_floor_contact_settings_are_applied() -> None:
+    config = WorldConfig(
+        floor_condim=6, floor_torsional_friction=0.03, floor_rolling_friction=0.002
+    )
+    _, model = build_world([], config)
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    assert model.geom_condim[floor] == 6
+    np.testing.assert_allclose(model.geom_friction[floor], [1.0, 0.03, 0.002])
+    assert model.geom_priority[floor] == 1  # so these hold in every robot-floor contact
+
+
 def test_options_are_applied() -> None:
     config = WorldConfig(
         timestep=0.002, gravity=-1.0, integrator="euler", textures=False, tracking_camera=False
@@ -119,6 +130,9 @@ def test_obstacle_yaw_turns_the_box_about_the_vertical() -> None:
         {"timestep": 0.0},
         {"integrator": "leapfrog"},
         {"floor_friction": -1.0},
+        {"floor_condim": 2},
+        {"floor_torsional_friction": -0.01},
+        {"floor_rolling_friction": float("nan")},
         {"cage_half_size": 0.0},
         {"wall_height": 0.0},
         {"wall_thickness": -0.1},

@@ -79,6 +79,21 @@ class WorldConfig:
         default=1.0,
         metadata={"help": "sliding friction coefficient of the floor (it wins over the robots')"},
     )
+    # condim 3 (MuJoCo's default) has sliding friction only: a body resting on one point
+    # spins about the contact normal for free. condim 4 adds torsional friction (torque up
+    # to floor_torsional_friction x normal force, so in m), condim 6 rolling friction too.
+    floor_condim: int = field(
+        default=3,
+        metadata={"help": "contact dimensionality of robot-floor contacts (one of 1, 3, 4, 6)"},
+    )
+    floor_torsional_friction: float = field(
+        default=0.005,
+        metadata={"help": "torsional friction of the floor, m (used with floor_condim >= 4)"},
+    )
+    floor_rolling_friction: float = field(
+        default=0.0001,
+        metadata={"help": "rolling friction of the floor, m (used with floor_condim 6)"},
+    )
     floor_half_size: float = field(
         default=20.0, metadata={"help": "half-size of the drawn floor, m (collision is infinite)"}
     )
@@ -119,6 +134,12 @@ class WorldConfig:
             raise ConfigError(f"gravity must be finite, got {self.gravity}")
         if not (math.isfinite(self.floor_friction) and self.floor_friction >= 0):
             raise ConfigError(f"floor_friction must be >= 0, got {self.floor_friction}")
+        if self.floor_condim not in (1, 3, 4, 6):
+            raise ConfigError(f"floor_condim must be one of 1, 3, 4, 6, got {self.floor_condim}")
+        for name in ("floor_torsional_friction", "floor_rolling_friction"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be >= 0 m, got {value}")
         if not self.floor_half_size > 0:
             raise ConfigError(f"floor_half_size must be > 0 m, got {self.floor_half_size}")
         if self.cage_half_size is not None and not self.cage_half_size > 0:
@@ -241,13 +262,18 @@ def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig) -> None:
         material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "floor_checker"
         floor_material = "floor_grid"
 
-    # priority=1 makes the floor's friction win in robot-floor contacts, so
-    # floor_friction alone sets the ground's grip whatever the robots' geoms say.
+    # priority=1 makes the floor's friction and condim win in robot-floor contacts, so
+    # the floor_* settings alone set the ground's grip whatever the robots' geoms say.
     world.add_geom(
         name="floor",
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[config.floor_half_size, config.floor_half_size, 0.1],
-        friction=[config.floor_friction, 0.005, 0.0001],
+        friction=[
+            config.floor_friction,
+            config.floor_torsional_friction,
+            config.floor_rolling_friction,
+        ],
+        condim=config.floor_condim,
         priority=1,
         material=floor_material,
         rgba=[1.0, 1.0, 1.0, 1.0] if config.textures else [0.3, 0.35, 0.4, 1.0],
