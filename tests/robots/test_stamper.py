@@ -189,6 +189,30 @@ def test_ir_value_follows_the_characteristic_of_the_true_distance() -> None:
     assert (obs["ir_left_distance"], obs["ir_right_distance"]) == (0.3, 0.3)
 
 
+def test_inverse_ir_characteristic_of_the_true_distance() -> None:
+    # x = (k / (d + k) - c) / (1 - c), c = k / (range + k): 1 at d = 0, 0 at the range
+    k, r = 0.1, 0.5
+    robot, model, data = make(StamperConfig(ir_curve="inverse", ir_knee=k, ir_range=r))
+    c = k / (r + k)
+    for z in (0.09, 0.12, 0.16):
+        pose(robot, model, data, z=z)
+        x = sensors(robot, data)
+        d = np.array([observe(robot, data)[f"ir_{s}_distance"] for s in ("left", "right")])
+        np.testing.assert_allclose(x, (k / (d + k) - c) / (1 - c), rtol=1e-12)
+        np.testing.assert_array_equal(robot.ir_value(d), x)
+    np.testing.assert_allclose(robot.ir_value([0.0, r, 2 * r, -1.0]), [1.0, 0.0, 0.0, 0.0])
+    # steeper near the robot than far off: the slope at 3 cm is 9 times that at 17 cm
+    slope = -np.diff(robot.ir_value([0.03, 0.031, 0.17, 0.171]))[::2] / 0.001
+    assert slope[0] / slope[1] == pytest.approx(((0.17 + k) / (0.03 + k)) ** 2, rel=0.02)
+
+
+def test_linear_ir_value_matches_the_sensor_reading() -> None:
+    robot, model, data = make(StamperConfig(ir_range=0.3, ir_exponent=2.0))
+    pose(robot, model, data, z=0.12)
+    d = np.array([observe(robot, data)[f"ir_{s}_distance"] for s in ("left", "right")])
+    np.testing.assert_array_equal(robot.ir_value(d), sensors(robot, data))
+
+
 def test_ir_sensors_see_the_state_after_the_last_step() -> None:
     robot, model, data = make()
     robot.write_motors(data, np.array([1.0, -1.0]))
@@ -287,6 +311,21 @@ def test_a_circling_pole_makes_it_waddle_over_the_floor(swing: dict[str, float])
     assert travel(StamperConfig(pole_offset=0.0)) < 0.05
 
 
+@pytest.mark.parametrize(("condim", "spins"), [(3, True), (4, False)])
+def test_torsional_floor_friction_stops_a_spinning_trunk(condim: int, spins: bool) -> None:
+    # the trunk rests on one contact point: only torsional friction (condim 4) resists
+    # a spin about the vertical (the free joint's viscous damping is off here)
+    world = WorldConfig(floor_condim=condim, floor_torsional_friction=0.02)
+    robot, model, data = make(StamperConfig(rocking_damping=0.0), world=world)
+    pose(robot, model, data)
+    mujoco.mj_step(model, data, nstep=200)  # settle onto the floor
+    data.qvel[robot.qvel_slice][5] = 3.0  # rad/s about the vertical
+    mujoco.mj_step(model, data, nstep=250)  # 0.5 s
+    spin = abs(data.qvel[robot.qvel_slice][5])
+    assert (spin > 1.0) == spins, spin
+    check_no_warnings(model, data)
+
+
 def test_angles_are_converted_for_a_bare_spec_in_degrees() -> None:
     spec = mujoco.MjSpec()  # compiler.degree is True by default, as in MJCF
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1])
@@ -324,6 +363,8 @@ def test_start_pose_and_heading() -> None:
         ({"max_angle": 2.0}, "max_angle"),
         ({"ir_range": 0.0}, "ir_range"),
         ({"ir_exponent": float("nan")}, "ir_exponent"),
+        ({"ir_curve": "sharp"}, "ir_curve must be one of"),
+        ({"ir_knee": 0.0}, "ir_knee"),
         ({"ir_azimuth": 2.0}, "ir_azimuth"),
         ({"ir_tilt_out": 1.6}, "ir_tilt_out"),
         ({"kv": -0.1}, "kv"),

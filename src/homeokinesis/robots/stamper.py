@@ -15,7 +15,10 @@ waddle over the floor (the paper's "walking").
   of the trunk's rim, looking down, a little outward and a little forward. Each gives
   ``x = max(0, (ir_range - d) / ir_range) ** ir_exponent`` of the length ``d`` of its
   ray to the nearest geom (floor, wall, obstacle, another robot): 1 touching, 0 at
-  ``ir_range`` and beyond (LpzRobots' IR characteristic).
+  ``ir_range`` and beyond (LpzRobots' IR characteristic). ``ir_curve = "inverse"``
+  gives a 1/d-like characteristic instead, as a Sharp IR ranger's voltage:
+  ``x = (k / (d + k) - c) / (1 - c)`` with ``k = ir_knee`` and ``c = k / (ir_range + k)``,
+  also 1 touching and 0 at the range, but steep near the robot and flat far off.
 
 The controller knows nothing else. The trunk's frame has x forward, y left, z up: a
 positive roll (``tilt_x``) lifts the left side, a positive pitch (``tilt_y``) lowers the
@@ -41,6 +44,7 @@ _LEAD_DENSITY = 11340.0  # kg/m^3: the ballast's radius follows from its mass
 _POLE_AXES = {"pole_x": (1.0, 0.0, 0.0), "pole_y": (0.0, 1.0, 0.0)}
 _IR_SIDES = {"ir_left": 1.0, "ir_right": -1.0}  # sign of the trunk's y
 _FRICTION = (0.005, 0.0001)  # torsional, rolling: MuJoCo's defaults
+IR_CURVES = ("linear", "inverse")
 
 
 @dataclass(frozen=True)
@@ -137,8 +141,18 @@ class StamperConfig:
     ir_range: float = field(
         default=0.5, metadata={"help": "IR sensor range: value 0 at and beyond it, m"}
     )
+    ir_curve: str = field(
+        default="linear",
+        metadata={
+            "help": "IR characteristic: 'linear' ((range - d) / range) ** exponent, or "
+            "'inverse' (k / (d + k) - c) / (1 - c), c = k / (range + k), k = ir_knee"
+        },
+    )
     ir_exponent: float = field(
-        default=1.0, metadata={"help": "IR characteristic ((range - d) / range) ** exponent"}
+        default=1.0, metadata={"help": "exponent of the 'linear' IR characteristic"}
+    )
+    ir_knee: float = field(
+        default=0.05, metadata={"help": "distance k of the 'inverse' IR characteristic, m"}
     )
     ir_azimuth: float = field(
         default=0.6, metadata={"help": "IR sensors on the rim, +- rad from straight ahead"}
@@ -180,6 +194,7 @@ class StamperConfig:
             "max_force",
             "ir_range",
             "ir_exponent",
+            "ir_knee",
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -197,6 +212,8 @@ class StamperConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be >= 0, got {value}")
+        if self.ir_curve not in IR_CURVES:
+            raise ConfigError(f"ir_curve must be one of {IR_CURVES}, got {self.ir_curve!r}")
         if not (math.isfinite(self.pole_offset) and abs(self.pole_offset) < self.trunk_half_length):
             raise ConfigError(
                 f"pole_offset must be within +-trunk_half_length = {self.trunk_half_length} m, "
@@ -447,7 +464,14 @@ class Stamper(Robot):
         self.qvel_slice = slice(int(dof_adr[0]), int(dof_adr[0]) + 8)
         self._hinge_qpos_slice = slice(int(qpos_adr[1]), int(qpos_adr[1]) + 2)
         self._ctrl_slice = slice(int(act_ids[0]), int(act_ids[0]) + 2)
-        self._inv_range = 1.0 / self.config.ir_range
+        # x = (a / (d + k) - c) * inv for 'inverse'; x = ((r - d) / r) ** e for 'linear'
+        cfg = self.config
+        self._inverse = cfg.ir_curve == "inverse"
+        self._knee = cfg.ir_knee
+        c = cfg.ir_knee / (cfg.ir_range + cfg.ir_knee)
+        self._inv_c = c
+        self._inv_scale = 1.0 / (1.0 - c)
+        self._inv_range = 1.0 / cfg.ir_range
 
     def _views(self, data: mujoco.MjData) -> None:
         # MjData arrays never move, so views made once serve every later step; attribute
@@ -484,7 +508,8 @@ class Stamper(Robot):
     def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write ``out: (2,)`` = IR values (left, right) of the current state, in [0, 1].
 
-        ``x = max(0, (ir_range - d) / ir_range) ** ir_exponent``, ``d`` the ray's length.
+        ``x = max(0, (ir_range - d) / ir_range) ** ir_exponent``, ``d`` the ray's length (or
+        the ``inverse`` characteristic, see the module docstring).
         The kinematics are recomputed first: after ``mj_step`` both ``data.site_xpos`` and
         the rangefinders' ``data.sensordata`` still describe the state one physics step
         (2 ms) earlier, which would hide part of the response to the last motor command.
@@ -494,12 +519,30 @@ class Stamper(Robot):
         if data is not self._data:
             self._views(data)
         model, trunk = self._model, self.trunk_body_id
-        r, inv, e = self.config.ir_range, self._inv_range, self.config.ir_exponent
         _mj_kinematics(model, data)
-        d = _mj_ray(model, data, self._origin_l, self._dir_l, None, 1, trunk, None)
-        out[0] = ((r - d) * inv) ** e if 0.0 <= d < r else 0.0
-        d = _mj_ray(model, data, self._origin_r, self._dir_r, None, 1, trunk, None)
-        out[1] = ((r - d) * inv) ** e if 0.0 <= d < r else 0.0
+        dl = _mj_ray(model, data, self._origin_l, self._dir_l, None, 1, trunk, None)
+        dr = _mj_ray(model, data, self._origin_r, self._dir_r, None, 1, trunk, None)
+        r = self.config.ir_range
+        if self._inverse:
+            k, c, scale = self._knee, self._inv_c, self._inv_scale
+            out[0] = (k / (dl + k) - c) * scale if 0.0 <= dl < r else 0.0
+            out[1] = (k / (dr + k) - c) * scale if 0.0 <= dr < r else 0.0
+        else:
+            inv, e = self._inv_range, self.config.ir_exponent
+            out[0] = ((r - dl) * inv) ** e if 0.0 <= dl < r else 0.0
+            out[1] = ((r - dr) * inv) ** e if 0.0 <= dr < r else 0.0
+
+    def ir_value(self, d: float | np.ndarray) -> np.ndarray:
+        """IR value(s) in [0, 1] of ray length(s) ``d`` (m), as :meth:`read_sensors` gives."""
+        d = np.asarray(d, dtype=float)
+        cfg = self.config
+        inside = (d >= 0.0) & (d < cfg.ir_range)
+        dd = np.where(inside, d, cfg.ir_range)
+        if self._inverse:
+            v = (cfg.ir_knee / (dd + cfg.ir_knee) - self._inv_c) * self._inv_scale
+        else:
+            v = ((cfg.ir_range - dd) * self._inv_range) ** cfg.ir_exponent
+        return np.where(inside, v, 0.0)
 
     def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
         """Set the servo targets to ``y * max_angle`` rad, ``y: (2,)``.
