@@ -5,7 +5,7 @@ Computed from the files on disk. The run is split into phases at its scripted ev
 to the second event (the corner), phase 2 to the end (pulled back), and so on.
 
 Rocking is measured on the two infrared sensors: the oscillation amplitude at step k
-is half the peak-to-peak range of a sensor over the window [k, k + OSC_WINDOW_STEPS),
+is half the peak-to-peak range of a sensor over the OSC_WINDOW_S window from step k,
 the larger of the two sensors.
 """
 
@@ -18,12 +18,13 @@ import numpy as np
 
 from homeokinesis.analysis.logs import agent_matrix, agent_vectors
 
-#: Window of the oscillation amplitude, control steps (1 s at 10 ms).
-OSC_WINDOW_STEPS = 100
+#: Window of the oscillation amplitude, s (100 control steps at 10 ms; about two periods
+#: of the rocking).
+OSC_WINDOW_S = 1.0
 #: Amplitude (IR value units, values in [0, 1]) above which the body is said to rock.
 OSC_THRESHOLD = 0.1
 
-STAMPER_THRESHOLDS = {"OSC_WINDOW_STEPS": OSC_WINDOW_STEPS, "OSC_THRESHOLD": OSC_THRESHOLD}
+STAMPER_THRESHOLDS = {"OSC_WINDOW_S": OSC_WINDOW_S, "OSC_THRESHOLD": OSC_THRESHOLD}
 
 
 def window_amplitude(x: np.ndarray, window: int) -> np.ndarray:
@@ -73,7 +74,7 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
     dt = float(meta.get("control_interval") or 0.01) * log_every
     ns = int(agent["n_sensors"])
     x = agent_vectors(sig, p, "x", ns)
-    window = max(1, math.ceil(OSC_WINDOW_STEPS / log_every))
+    window = max(1, round(OSC_WINDOW_S / dt))  # in logged rows
     amp = window_amplitude(x, window)
     bounds = _phase_bounds(steps, meta)
     res: dict = {}
