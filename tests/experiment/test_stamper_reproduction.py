@@ -1,9 +1,10 @@
-"""Example I, the parts reproduced so far: the stamper over five seeds (slow).
+"""Example I, the parts reproduced: the stamper over five seeds (slow).
 
 Checked: quiet first, then rocking in free space for every seed; rocking near the
 body's free-swing eigenfrequency (within a factor of 1.5); H compensating the positive
 sensor mean; no lasting saturation; put into the corner: a calm phase, then rocking
-again. Not yet reproduced (issue 4): the calm phase after the pull back.
+again. Not reproduced: the calm phase after the pull back (the README says why, as
+measured).
 """
 
 import numpy as np
@@ -48,7 +49,7 @@ def test_h_compensates_the_positive_sensor_mean(runs):
         assert min(m["sensor_mean"]) > 0.3
         cx, h = np.array(m["mean_Cx"]), np.array(m["mean_h"])
         # h opposes C x and keeps C x + h near zero: at most half of |C x| is left
-        # (measured 1-26 % over seeds 0-4; seed 4 over-compensates one motor)
+        # (measured 0-26 % over seeds 0-9; seed 4 over-compensates one motor)
         assert np.all(np.sign(h) == -np.sign(cx))
         assert np.all(np.abs(cx + h) < 0.5 * np.abs(cx))
 

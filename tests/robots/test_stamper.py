@@ -201,7 +201,7 @@ def test_inverse_ir_characteristic_of_the_true_distance() -> None:
         np.testing.assert_allclose(x, (k / (d + k) - c) / (1 - c), rtol=1e-12)
         np.testing.assert_array_equal(robot.ir_value(d), x)
     np.testing.assert_allclose(robot.ir_value([0.0, r, 2 * r, -1.0]), [1.0, 0.0, 0.0, 0.0])
-    # steeper near the robot than far off: the slope at 3 cm is 9 times that at 17 cm
+    # steeper near the robot than far off: the slope at 3 cm is 4.3 times that at 17 cm
     slope = -np.diff(robot.ir_value([0.03, 0.031, 0.17, 0.171]))[::2] / 0.001
     assert slope[0] / slope[1] == pytest.approx(((0.17 + k) / (0.03 + k)) ** 2, rel=0.02)
 
