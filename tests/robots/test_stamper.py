@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from homeokinesis.errors import ConfigError
-from homeokinesis.robots.stamper import Stamper, StamperConfig, free_swing_test
+from homeokinesis.robots.stamper import Stamper, StamperConfig, free_swing_test, sensor_response
 from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings
 
 CONTROL_INTERVAL = 0.01  # s, as in the experiments
@@ -388,3 +388,37 @@ def test_config_is_frozen_with_help_on_every_field() -> None:
         config.kp = 1.0  # type: ignore[misc]
     for f in dataclasses.fields(StamperConfig):
         assert f.metadata.get("help"), f.name
+
+
+def _corner_world_and_pose() -> tuple[WorldConfig, tuple[float, float], float]:
+    from homeokinesis.experiment.config import CORNER, CORNER_DISTANCE, scenario
+
+    d = CORNER_DISTANCE / math.sqrt(2)
+    return scenario("stamper").world, (CORNER[0] - d, CORNER[1] - d), math.pi / 4
+
+
+def test_the_corner_weakens_the_sensors_response_to_the_pole() -> None:
+    # The corner scenario's walls: the rays hit them 2.8 cm away, where a roll moves the
+    # hit point less than on the floor 17 cm away; the linear curve keeps that weakening,
+    # the 1/d-like one (steeper near) makes up for it.
+    world, pos, yaw = _corner_world_and_pose()
+    gains = {}
+    for curve in ("linear", "inverse"):
+        base = StamperConfig(ir_curve=curve, ir_knee=0.1)
+        free = sensor_response(base, world)
+        corner = sensor_response(dataclasses.replace(base, start_pos=pos, start_yaw=yaw), world)
+        gains[curve] = np.abs(corner).mean() / np.abs(free).mean()
+        assert np.abs(free).min() > 0.2  # the pole moves both sensors at 2.2 Hz
+        # the same phase in both places: the walls change the gain, not its sign
+        np.testing.assert_allclose(np.angle(corner / free), 0.0, atol=0.3)
+    assert gains["linear"] < 0.4  # measured 0.23
+    assert 0.8 < gains["inverse"] < 1.5  # measured 1.14
+
+
+def test_sensor_response_rejects_bad_arguments() -> None:
+    with pytest.raises(ConfigError, match="frequency"):
+        sensor_response(frequency=0.0)
+    with pytest.raises(ConfigError, match="amplitude"):
+        sensor_response(amplitude=1.5)
+    with pytest.raises(ConfigError, match="multiple"):
+        sensor_response(control_interval=0.003)

@@ -686,3 +686,73 @@ def _damping_ratio(swing: np.ndarray) -> float:
         return float("nan")
     delta = math.log(swing[peaks[0]] / swing[peaks[-1]]) / (len(peaks) - 1)
     return float(delta / math.sqrt(4.0 * math.pi**2 + delta**2))
+
+
+def sensor_response(
+    config: StamperConfig | None = None,
+    world: WorldConfig | None = None,
+    *,
+    frequency: float = 2.2,
+    amplitude: float = 0.3,
+    seconds: float = 6.0,
+    control_interval: float = 0.01,
+) -> np.ndarray:
+    """The open-loop response of the IR sensors to a sinusoidal pole drive.
+
+    A world holding this stamper alone (at ``config.start_pos``, heading
+    ``config.start_yaw``, among the world's obstacles) is built; the trunk settles for
+    1 s with the pole at its neutral angle, then motor ``j`` alone is driven with
+    ``y_j = amplitude sin(2 pi frequency t)``, updated every ``control_interval`` like a
+    controller would, for ``seconds``; the sensors are read every control step. The
+    first third of each drive is left out as the transient.
+
+    Returns:
+        ``T: (2, 2)`` complex, ``T[i, j]`` = the Fourier component of sensor ``i`` at
+        ``frequency`` per unit of motor ``j`` (``abs`` is the gain in IR value per unit
+        motor value, ``angle`` its phase against the drive).
+
+    Raises:
+        ConfigError: an argument out of range, or ``control_interval`` not a multiple of
+            the world's time step.
+    """
+    for name, value in (
+        ("frequency", frequency),
+        ("amplitude", amplitude),
+        ("seconds", seconds),
+        ("control_interval", control_interval),
+    ):
+        if not (math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} must be > 0, got {value}")
+    if amplitude > 1:
+        raise ConfigError(f"amplitude must be at most 1 (the motor range), got {amplitude}")
+    config = config if config is not None else StamperConfig()
+    world = world if world is not None else WorldConfig()
+    substeps = round(control_interval / world.timestep)
+    if substeps < 1 or abs(substeps * world.timestep - control_interval) > 1e-9:
+        raise ConfigError(
+            f"control_interval = {control_interval} s must be a multiple of the world's "
+            f"time step {world.timestep} s"
+        )
+    steps = round(seconds / control_interval)
+    if steps < 30:
+        raise ConfigError(f"seconds must cover at least 30 control steps, got {steps}")
+    t = np.arange(steps) * control_interval
+    keep = slice(steps // 3, steps)
+    ref = np.exp(-2j * math.pi * frequency * t[keep])
+    response = np.zeros((2, 2), dtype=complex)
+    for j in range(2):
+        robot = Stamper(config)
+        _, model = build_world([robot], world)
+        data = mujoco.MjData(model)
+        y = np.zeros(2)
+        robot.write_motors(data, y)
+        mujoco.mj_step(model, data, nstep=round(1.0 / world.timestep))
+        x = np.empty((steps, 2))
+        for k in range(steps):
+            y[j] = amplitude * math.sin(2 * math.pi * frequency * t[k])
+            robot.write_motors(data, y)
+            mujoco.mj_step(model, data, nstep=substeps)
+            robot.read_sensors(data, x[k])
+        xk = x[keep] - x[keep].mean(axis=0)
+        response[:, j] = 2.0 * (xk.T @ ref) / (len(ref) * amplitude)
+    return response
