@@ -464,7 +464,7 @@ class Stamper(Robot):
         self.qvel_slice = slice(int(dof_adr[0]), int(dof_adr[0]) + 8)
         self._hinge_qpos_slice = slice(int(qpos_adr[1]), int(qpos_adr[1]) + 2)
         self._ctrl_slice = slice(int(act_ids[0]), int(act_ids[0]) + 2)
-        # x = (a / (d + k) - c) * inv for 'inverse'; x = ((r - d) / r) ** e for 'linear'
+        # inverse: x = (k / (d + k) - c) * scale; linear: x = ((r - d) * inv_range) ** e
         cfg = self.config
         self._inverse = cfg.ir_curve == "inverse"
         self._knee = cfg.ir_knee
