@@ -193,7 +193,9 @@ def replace_path(obj: T, path: str, value: Any) -> T:
     head, _, rest = path.partition(".")
     cls = type(obj)
     if head not in field_names(cls):
-        raise _unknown(head, cls, "")
+        # path first, so that nested errors read "controller.epsilon: unknown setting ..."
+        valid = ", ".join(field_names(cls))
+        raise ConfigError(f"{head}: unknown setting of {cls.__name__}; valid keys: {valid}")
     current = getattr(obj, head)
     if rest and isinstance(current, tuple) and current and dataclasses.is_dataclass(current[0]):
         # a tuple of settings (agents, events, obstacles): the next part is an index
@@ -201,10 +203,10 @@ def replace_path(obj: T, path: str, value: Any) -> T:
         if not (index.isdigit() and int(index) < len(current)):
             raise ConfigError(
                 f"{head}.{index}: {head} has {len(current)} entries, valid indices "
-                f"0-{len(current) - 1} (got {path!r})"
+                f"0-{len(current) - 1}"
             )
         if not tail:
-            raise ConfigError(f"{head}.{index}: name a setting of the entry (got {path!r})")
+            raise ConfigError(f"{head}.{index}: name a setting of the entry after the index")
         i = int(index)
         try:
             item = replace_path(current[i], tail, value)
