@@ -3,8 +3,9 @@
 Checked: quiet first, then rocking in free space for every seed; rocking near the
 body's free-swing eigenfrequency (within a factor of 1.5); H compensating the positive
 sensor mean; no lasting saturation; put into the corner: a calm phase, then rocking
-again. Not reproduced: the calm phase after the pull back (the README says why, as
-measured).
+again, and the calm is the corner's doing: the same move to a spot in free space calms
+the robot less. Not reproduced: the calm phase after the pull back (the README says
+why, as measured).
 """
 
 import numpy as np
@@ -59,6 +60,22 @@ def test_calm_in_the_corner_then_rocking_again(runs):
     for m in runs:
         assert m["calm_steps_after_corner"] >= 500  # 5 s of calm
         assert m["reonset_step_after_corner"] is not None  # rocking again in the corner
+
+
+@pytest.fixture(scope="module")
+def free_moves(tmp_path_factory):
+    # the corner scenario with its first move going to open floor instead of the corner
+    root = tmp_path_factory.mktemp("stamper5free")
+    return run_seeds("stamper", list(SEEDS), root, settings=[("events.0.pos", "[2.0, -2.0]")])
+
+
+@pytest.mark.slow
+def test_the_calm_is_the_corners_doing_not_the_moves(runs, free_moves):
+    calm_free = [m["calm_steps_after_corner"] for m in free_moves]
+    # measured: 0 in seeds 0-3; seed 4, which rocks with breaks, 905 (4208 in the corner)
+    assert sum(c == 0 for c in calm_free) >= 4
+    for corner, free in zip(runs, calm_free, strict=True):
+        assert free < corner["calm_steps_after_corner"]
 
 
 @pytest.mark.slow
