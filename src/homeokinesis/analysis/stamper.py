@@ -25,6 +25,9 @@ OSC_WINDOW_S = 1.0
 OSC_THRESHOLD = 0.1
 
 STAMPER_THRESHOLDS = {"OSC_WINDOW_S": OSC_WINDOW_S, "OSC_THRESHOLD": OSC_THRESHOLD}
+#: Names of the phases in the metrics: before the first move, after it (the corner
+#: scenario's corner), after the second (its pull back).
+PHASE_LABELS = ("free", "corner", "back")
 
 
 def window_amplitude(x: np.ndarray, window: int) -> np.ndarray:
@@ -85,8 +88,7 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
     res["oscillation_onset_step"] = onsets[0]
     res["phase_onsets"] = onsets
     event_steps = [int(steps[a]) for a, _ in bounds[1:]]
-    names = [("corner", 1), ("back", 2)]
-    for label, k in names:
+    for k, label in enumerate(PHASE_LABELS[1:], start=1):
         if k < len(bounds):
             a, b = bounds[k]
             r = onset_in(amp, a, b, window)
@@ -101,7 +103,7 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
     if tx is not None and ty is not None:
         # how far the robot travelled from where a move put it, by the end of that phase
         # (a robot that rocks itself out of the corner no longer sees the walls)
-        for label, k in names:
+        for k, label in enumerate(PHASE_LABELS[1:], start=1):
             if k < len(bounds) and bounds[k][1] - bounds[k][0] > 1:
                 a, b = bounds[k]
                 res[f"distance_moved_after_{label}"] = float(
@@ -205,7 +207,7 @@ def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: 
             tt, vv = _envelope(t, x[:stop, i])
             ax_s.plot(tt, vv, lw=0.6, label=f"IR {'left' if i == 0 else 'right'} (x{i})")
         ax_s.set_ylabel("sensor value")
-        ax_s.set_title(f"{p}: infrared sensors")
+        ax_s.set_title(f"{p}: infrared sensors", pad=14)  # room for the event labels
         ax_s.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
         if C is not None:
             keep = ps <= (t[-1] if len(t) else 0)
@@ -218,10 +220,19 @@ def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: 
         ax_p.set_ylabel("controller parameter")
         ax_p.set_xlabel("control step")
         ax_p.set_title(f"{p}: controller matrix C and bias H")
-        for ax in (ax_s, ax_p):
-            for e in events:
-                if len(t) and e <= t[-1]:
-                    ax.axvline(e, color="k", ls=":", lw=1)
+        for k, e in enumerate(events, start=1):
+            if not (len(t) and e <= t[-1]):
+                continue
+            for ax in (ax_s, ax_p):
+                ax.axvline(e, color="k", ls=":", lw=1)
+            label = PHASE_LABELS[k] if k < len(PHASE_LABELS) else f"move {k}"
+            ax_s.annotate(
+                f" {label} ({e})",
+                (e, 1.0),
+                xycoords=("data", "axes fraction"),
+                va="bottom",
+                fontsize=8,
+            )
         fig.suptitle(title)
         written.append(_save(fig, out_dir / name))
     return written
