@@ -29,6 +29,7 @@ controller off (defaults: roll 1.72 Hz, pitch 2.11 Hz, damping ratios 0.11 and 0
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
@@ -464,14 +465,7 @@ class Stamper(Robot):
         self.qvel_slice = slice(int(dof_adr[0]), int(dof_adr[0]) + 8)
         self._hinge_qpos_slice = slice(int(qpos_adr[1]), int(qpos_adr[1]) + 2)
         self._ctrl_slice = slice(int(act_ids[0]), int(act_ids[0]) + 2)
-        # inverse: x = (k / (d + k) - c) * scale; linear: x = ((r - d) * inv_range) ** e
-        cfg = self.config
-        self._inverse = cfg.ir_curve == "inverse"
-        self._knee = cfg.ir_knee
-        c = cfg.ir_knee / (cfg.ir_range + cfg.ir_knee)
-        self._inv_c = c
-        self._inv_scale = 1.0 / (1.0 - c)
-        self._inv_range = 1.0 / cfg.ir_range
+        self._ir = _ir_characteristic(self.config)
 
     def _views(self, data: mujoco.MjData) -> None:
         # MjData arrays never move, so views made once serve every later step; attribute
@@ -520,29 +514,13 @@ class Stamper(Robot):
             self._views(data)
         model, trunk = self._model, self.trunk_body_id
         _mj_kinematics(model, data)
-        dl = _mj_ray(model, data, self._origin_l, self._dir_l, None, 1, trunk, None)
-        dr = _mj_ray(model, data, self._origin_r, self._dir_r, None, 1, trunk, None)
-        r = self.config.ir_range
-        if self._inverse:
-            k, c, scale = self._knee, self._inv_c, self._inv_scale
-            out[0] = (k / (dl + k) - c) * scale if 0.0 <= dl < r else 0.0
-            out[1] = (k / (dr + k) - c) * scale if 0.0 <= dr < r else 0.0
-        else:
-            inv, e = self._inv_range, self.config.ir_exponent
-            out[0] = ((r - dl) * inv) ** e if 0.0 <= dl < r else 0.0
-            out[1] = ((r - dr) * inv) ** e if 0.0 <= dr < r else 0.0
+        out[0] = self._ir(_mj_ray(model, data, self._origin_l, self._dir_l, None, 1, trunk, None))
+        out[1] = self._ir(_mj_ray(model, data, self._origin_r, self._dir_r, None, 1, trunk, None))
 
     def ir_value(self, d: float | np.ndarray) -> np.ndarray:
         """IR value(s) in [0, 1] of ray length(s) ``d`` (m), as :meth:`read_sensors` gives."""
         d = np.asarray(d, dtype=float)
-        cfg = self.config
-        inside = (d >= 0.0) & (d < cfg.ir_range)
-        dd = np.where(inside, d, cfg.ir_range)
-        if self._inverse:
-            v = (cfg.ir_knee / (dd + cfg.ir_knee) - self._inv_c) * self._inv_scale
-        else:
-            v = ((cfg.ir_range - dd) * self._inv_range) ** cfg.ir_exponent
-        return np.where(inside, v, 0.0)
+        return np.array([self._ir(float(v)) for v in d.ravel()]).reshape(d.shape)
 
     def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
         """Set the servo targets to ``y * max_angle`` rad, ``y: (2,)``.
@@ -588,6 +566,28 @@ def _roll_pitch(xmat: np.ndarray) -> tuple[float, float]:
         math.atan2(xmat[7], xmat[8]),
         math.atan2(-xmat[6], math.hypot(xmat[7], xmat[8])),
     )
+
+
+def _ir_characteristic(cfg: StamperConfig) -> Callable[[float], float]:
+    """The IR value of one ray length d (m) as a plain function; mj_ray's -1 (no hit) reads 0.
+
+    The constants are bound once: read_sensors calls it twice every control step.
+    """
+    r, e, k = cfg.ir_range, cfg.ir_exponent, cfg.ir_knee
+    inv_r = 1.0 / r
+    c = k / (r + k)
+    scale = 1.0 / (1.0 - c)
+    if cfg.ir_curve == "inverse":
+
+        def inverse(d: float) -> float:
+            return (k / (d + k) - c) * scale if 0.0 <= d < r else 0.0
+
+        return inverse
+
+    def linear(d: float) -> float:
+        return ((r - d) * inv_r) ** e if 0.0 <= d < r else 0.0
+
+    return linear
 
 
 def free_swing_test(

@@ -132,14 +132,16 @@ class WorldConfig:
             )
         if not math.isfinite(self.gravity):
             raise ConfigError(f"gravity must be finite, got {self.gravity}")
-        if not (math.isfinite(self.floor_friction) and self.floor_friction >= 0):
-            raise ConfigError(f"floor_friction must be >= 0, got {self.floor_friction}")
-        if self.floor_condim not in (1, 3, 4, 6):
-            raise ConfigError(f"floor_condim must be one of 1, 3, 4, 6, got {self.floor_condim}")
-        for name in ("floor_torsional_friction", "floor_rolling_friction"):
+        for name, unit in (
+            ("floor_friction", ""),
+            ("floor_torsional_friction", " m"),
+            ("floor_rolling_friction", " m"),
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
-                raise ConfigError(f"{name} must be >= 0 m, got {value}")
+                raise ConfigError(f"{name} must be >= 0{unit}, got {value}")
+        if self.floor_condim not in (1, 3, 4, 6):
+            raise ConfigError(f"floor_condim must be one of 1, 3, 4, 6, got {self.floor_condim}")
         if not self.floor_half_size > 0:
             raise ConfigError(f"floor_half_size must be > 0 m, got {self.floor_half_size}")
         if self.cage_half_size is not None and not self.cage_half_size > 0:
