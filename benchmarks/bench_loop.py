@@ -1,6 +1,6 @@
 """Control steps per second of the default snake with logging on, beside bare physics.
 
-Run: .venv/bin/python benchmarks/bench_loop.py [--steps N] [--repeats R]
+Run: .venv/bin/python benchmarks/bench_loop.py [--steps N] [--repeats R] [--rule R ...]
 
 Both are measured in the same process, interleaved, on the same compiled model and the
 same trajectory: each repeat first runs the runner's hot loop (sensors, noise,
@@ -21,7 +21,8 @@ import mujoco
 import numpy as np
 
 from homeokinesis.analysis.logs import read_stream
-from homeokinesis.experiment.config import scenario
+from homeokinesis.controllers import RULES
+from homeokinesis.experiment.config import build_config
 from homeokinesis.experiment.runner import Simulation
 
 
@@ -30,8 +31,17 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=10_000, help="control steps per repeat")
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--scenario", default="snake")
+    parser.add_argument(
+        "--rule", action="append", choices=list(RULES), help="learning rule(s); default all"
+    )
     args = parser.parse_args()
-    base = scenario(args.scenario)
+    for rule in args.rule or list(RULES):
+        measure(args, rule)
+
+
+def measure(args: argparse.Namespace, rule: str) -> None:
+    """Time the closed loop of ``rule`` against bare physics on its own trajectory."""
+    base = build_config(args.scenario, settings=[("controller.rule", rule)])
     cfg = dataclasses.replace(
         base,
         steps=args.steps * (args.repeats + 1),
@@ -62,8 +72,8 @@ def main() -> None:
                 raise SystemExit("replay diverged from the closed loop: not the same trajectory")
     lo, ba = float(np.median(loop_t)), float(np.median(bare_t))
     print(
-        f"scenario {args.scenario}: {k} physics steps of {cfg.world.timestep} s per control "
-        f"step; {args.repeats} repeats of {args.steps} steps, same trajectory"
+        f"scenario {args.scenario}, rule {rule}: {k} physics steps of {cfg.world.timestep} s "
+        f"per control step; {args.repeats} repeats of {args.steps} steps, same trajectory"
     )
     print(f"bare physics : {1 / ba:10,.0f} control steps/s ({ba * 1e6:6.1f} us)")
     print(f"closed loop  : {1 / lo:10,.0f} control steps/s ({lo * 1e6:6.1f} us), logging on")

@@ -15,13 +15,16 @@ if "MUJOCO_GL" not in _os.environ and not (
     _os.environ["MUJOCO_GL"] = "egl"
 
 from homeokinesis.controllers import (
+    Controller,
     Homeokinetic,
     HomeokineticConfig,
     energy,
     energy_batched,
     energy_gradient,
     energy_gradient_batched,
+    from_lpzrobots,
     load_controller,
+    make_controller,
 )
 from homeokinesis.controllers.batched import BatchedHomeokinetic
 from homeokinesis.errors import (
@@ -36,6 +39,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BatchedHomeokinetic",
     "ConfigError",
+    "Controller",
     "HomeokinesisError",
     "Homeokinetic",
     "HomeokineticConfig",
@@ -46,5 +50,7 @@ __all__ = [
     "energy_batched",
     "energy_gradient",
     "energy_gradient_batched",
+    "from_lpzrobots",
     "load_controller",
+    "make_controller",
 ]

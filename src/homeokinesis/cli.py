@@ -14,13 +14,6 @@ import numpy as np
 from homeokinesis.errors import HomeokinesisError
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
 def _settings(items: list[str] | None) -> list[tuple[str, str]]:
     """The ``--set key=value`` arguments as (key, value text) pairs."""
     out = []
@@ -33,19 +26,16 @@ def _settings(items: list[str] | None) -> list[tuple[str, str]]:
 
 
 def _run_config(args: argparse.Namespace):
-    from homeokinesis.config import from_mapping, parse_value, replace_path, to_mapping
-    from homeokinesis.experiment.config import RunConfig, scenario
+    from homeokinesis.experiment.config import build_config
     from homeokinesis.experiment.rundir import load_config_file
 
-    cfg = scenario(args.scenario)
-    if args.config:
-        cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), load_config_file(args.config)))
-    for key, value in _settings(args.set):
-        cfg = replace_path(cfg, key, parse_value(value))
-    for key in ("steps", "seed"):
-        if getattr(args, key) is not None:
-            cfg = replace_path(cfg, key, getattr(args, key))
-    return cfg
+    return build_config(
+        args.scenario,
+        file=load_config_file(args.config) if args.config else None,
+        settings=_settings(args.set),
+        steps=args.steps,
+        seed=args.seed,
+    )
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -227,20 +217,25 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.config import describe
+    from homeokinesis.controllers import RULES
     from homeokinesis.experiment.config import ROBOTS, SCENARIOS, scenario
 
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
         print(f"  {name:<14} {text}")
     print(f"robots: {', '.join(ROBOTS)}")
+    print("rules (--set controller.rule=NAME):")
+    for name, entry in RULES.items():
+        print(f"  {name:<14} {entry.description}")
     if args.settings:
         import dataclasses
 
+        base = scenario(args.scenario, rule=args.rule)
         print(
-            f"\nsettings of scenario {args.scenario!r} (use --set key=value; nested with "
-            "dots, e.g. controller.eps_c=0.2):"
+            f"\nsettings of scenario {args.scenario!r} with rule {base.controller.rule!r} "
+            "(use --set key=value; nested with dots, e.g. controller.eps_c=0.2; another "
+            "rule's with --rule NAME):"
         )
-        base = scenario(args.scenario)
 
         def show(obj: Any, prefix: str) -> None:
             for name, typ, _default, text in describe(type(obj)):
@@ -333,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     li = sub.add_parser("list", help="list scenarios and robots")
     li.add_argument("--settings", action="store_true", help="also list the run settings")
     li.add_argument("--scenario", default="snake", help="whose settings --settings lists")
+    li.add_argument("--rule", help="list the settings with this learning rule")
     li.set_defaults(func=_cmd_list)
 
     d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")

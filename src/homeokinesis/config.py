@@ -53,6 +53,8 @@ def _type_name(tp: Any) -> str:
 def _coerce(value: Any, tp: Any, key: str) -> Any:
     """Convert ``value`` to type ``tp`` where that is lossless, else raise ConfigError."""
     origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType) and tagged_union(tp):
+        return _coerce_tagged(value, tp, key)
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
         if value is None and type(None) in args:
@@ -100,6 +102,41 @@ def _coerce(value: Any, tp: Any, key: str) -> Any:
     if tp is Any:
         return value
     raise ConfigError(f"{key}: unsupported setting type {_type_name(tp)}")
+
+
+TAG = "rule"
+"""The field that picks the member of a tagged union of settings (e.g. the controller's)."""
+
+
+def tagged_union(tp: Any) -> dict[str, type] | None:
+    """For a union of dataclasses that each have a ``rule`` field with one choice:
+    {tag: class}; otherwise None."""
+    if typing.get_origin(tp) not in (typing.Union, types.UnionType):
+        return None
+    out = {}
+    for arg in typing.get_args(tp):
+        if not dataclasses.is_dataclass(arg):
+            return None
+        tag = {f.name: f for f in dataclasses.fields(arg)}.get(TAG)
+        if tag is None or not tag.metadata.get("choices"):
+            return None
+        out[tag.default] = arg
+    return out
+
+
+def _coerce_tagged(value: Any, tp: Any, key: str) -> Any:
+    members = tagged_union(tp)
+    if isinstance(value, tuple(members.values())):
+        return value
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"{key}: expected a table of settings, got {value!r}")
+    tag = value.get(TAG, next(iter(members)))
+    if tag not in members:
+        raise ConfigError(
+            f"{key}.{TAG} = {tag!r} is not valid; choose one of: "
+            + ", ".join(repr(t) for t in members)
+        )
+    return from_mapping(members[tag], value, context=key)
 
 
 def validate(obj: Any, *, context: str = "") -> None:
@@ -213,6 +250,16 @@ def replace_path(obj: T, path: str, value: Any) -> T:
         except ConfigError as exc:
             raise ConfigError(f"{head}.{i}.{exc}") from None
         return dataclasses.replace(obj, **{head: (*current[:i], item, *current[i + 1 :])})
+    members = tagged_union(_hints(cls)[head])
+    if members and rest == TAG:
+        # a new rule: its own settings, at their defaults
+        if value not in members:
+            raise ConfigError(
+                f"{head}.{TAG} = {value!r} is not valid; choose one of: "
+                + ", ".join(repr(t) for t in members)
+            )
+        new = current if getattr(current, TAG) == value else members[value]()
+        return dataclasses.replace(obj, **{head: new})
     if rest:
         if not dataclasses.is_dataclass(current):
             raise ConfigError(f"{head!r} of {cls.__name__} has no sub-settings (got {path!r})")

@@ -161,7 +161,7 @@ def test_events_move_set_and_obstacles(tmp_path):
 def test_bad_events_are_rejected():
     with pytest.raises(ConfigError, match="unknown agent"):
         small(events=(Event(step=1, kind="move_body", agent="snake7", pos=(0.0, 0.0)),))
-    with pytest.raises(ConfigError, match="unknown controller setting 'epsc'"):
+    with pytest.raises(ConfigError, match="unknown setting 'epsc' of rule 'homeokinetic'"):
         small(events=(Event(step=1, kind="set_param", target="epsc", value=1.0),))
     with pytest.raises(ConfigError, match="no obstacle"):
         small(events=(Event(step=1, kind="remove_obstacle", target="nope"),))

@@ -10,28 +10,26 @@ the pure rule in :mod:`.rule`. Per step, with the sensor vector x_t:
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
-from homeokinesis.config import from_mapping, param, to_mapping, validate
+from homeokinesis.config import param, validate
 from homeokinesis.controllers import kernel as K
+from homeokinesis.controllers.base import KernelController
 from homeokinesis.controllers.rule import DEFAULT_REGULARIZATION, energy_batched, terms
 from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
 
 INIT_MODES = ("small-random", "diagonal", "identity", "explicit")
 ERROR_SCALINGS = ("none", "log", "root")
-FORMAT_VERSION = 1
 
 
 @dataclass(frozen=True)
 class HomeokineticConfig:
     """Every setting of the homeokinetic controller, with its default."""
 
+    rule: str = param("homeokinetic", "the learning rule", choices=("homeokinetic",))
     eps_c: float = param(0.1, "learning rate of the controller C, h (eq. 9)", ge=0.0)
     eps_a: float = param(0.1, "learning rate of the world model A, b (delta rule)", ge=0.0)
     model_bias: bool = param(False, "learn a model bias b in x' = A y + b (off in the paper)")
@@ -83,7 +81,7 @@ def _det_sign_check(C: np.ndarray, A: np.ndarray) -> float:
     return float(np.linalg.det(A @ C if n <= m else C @ A))
 
 
-class Homeokinetic:
+class Homeokinetic(KernelController):
     """The homeokinetic controller y = tanh(C x + h) with world model x' = A y + b.
 
     Args:
@@ -99,6 +97,31 @@ class Homeokinetic:
         ConfigError: an unknown or invalid setting, or bad dimensions.
     """
 
+    rule = "homeokinetic"
+    config_class = HomeokineticConfig
+    step_one = K.step_one
+    param_blocks: ClassVar[dict[str, Any]] = {
+        "C": lambda n, m: (m, n),
+        "h": lambda n, m: (m,),
+        "A": lambda n, m: (n, m),
+        "b": lambda n, m: (n,),
+    }
+    stats_fields = ("E", "xi_norm", "v_norm")
+    fixed_settings = frozenset(
+        {
+            "s4delay",
+            "s4avg",
+            "model_bias",
+            "init",
+            "init_c_scale",
+            "init_a_gain",
+            "init_a_gains",
+            "init_max_draws",
+        }
+    )
+    ist_t = K.I_T
+    ist_skipped = K.I_SKIPPED
+
     def __init__(
         self,
         n_sensors: int,
@@ -112,36 +135,44 @@ class Homeokinetic:
         b: np.ndarray | None = None,
         **overrides: Any,
     ) -> None:
-        for name, val in (("n_sensors", n_sensors), ("n_motors", n_motors)):
-            if isinstance(val, bool) or not isinstance(val, int | np.integer) or val <= 0:
-                raise ConfigError(f"{name} must be a positive integer, got {val!r}")
-        base = to_mapping(config) if config is not None else {}
-        self.config: HomeokineticConfig = from_mapping(HomeokineticConfig, {**base, **overrides})
-        self.n_sensors = n = int(n_sensors)
-        self.n_motors = m = int(n_motors)
-        self.seed = seed
-        self._rng = np.random.default_rng(seed)
-        cfg = self.config
-        self._layout = K.layout(n, m, cfg.s4avg, cfg.s4delay)
-        self._buf = np.zeros(self._layout["_total"][0])
-        self._ist = np.zeros(K.IST_SIZE, dtype=np.int64)
-        self._ist[[K.I_N, K.I_M, K.I_AVG, K.I_DELAY]] = (n, m, cfg.s4avg, cfg.s4delay)
-        self._ist[K.I_BIAS] = int(cfg.model_bias)
-        self._ist[K.I_SKIP_NONFINITE] = int(cfg.skip_nonfinite)
-        self._par = _params(cfg)
-        self._xshape = (n,)
-        self._yshape = (m,)
-        self._init_parameters(C, h, A, b)
+        self._given = (C, h, A, b)
+        super().__init__(n_sensors, n_motors, config=config, seed=seed, **overrides)
+        del self._given
 
     # ---- state -----------------------------------------------------------------------
-    def _block(self, name: str) -> np.ndarray:
-        off, size = self._layout[name]
-        return self._buf[off : off + size]
+    def _layout_for(self, cfg: HomeokineticConfig) -> dict[str, tuple[int, int]]:
+        return K.layout(self.n_sensors, self.n_motors, cfg.s4avg, cfg.s4delay)
 
-    def _view(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
-        v = self._block(name).reshape(shape)
-        v.flags.writeable = False
-        return v
+    def _ist_size(self) -> int:
+        return K.IST_SIZE
+
+    def _par_from_config(self, cfg: HomeokineticConfig) -> np.ndarray:
+        return _params(cfg)
+
+    def _allocate(self, layout: dict[str, tuple[int, int]], ist_size: int) -> None:
+        super()._allocate(layout, ist_size)
+        cfg = self.config
+        self._ist[[K.I_N, K.I_M, K.I_AVG, K.I_DELAY]] = (
+            self.n_sensors,
+            self.n_motors,
+            cfg.s4avg,
+            cfg.s4delay,
+        )
+        self._ist[K.I_BIAS] = int(cfg.model_bias)
+        self._ist[K.I_SKIP_NONFINITE] = int(cfg.skip_nonfinite)
+
+    def _init_state(self) -> None:
+        self._allocate(self._layout_for(self.config), K.IST_SIZE)
+        self._init_parameters(*self._given)
+
+    def _check_loaded(self) -> None:
+        cfg = self.config
+        want = (self.n_sensors, self.n_motors, cfg.s4avg, cfg.s4delay)
+        if tuple(self._ist[[K.I_N, K.I_M, K.I_AVG, K.I_DELAY]]) != want:
+            raise HomeokinesisError("saved controller state does not match its configuration")
+
+    def _after_set_param(self) -> None:
+        self._ist[K.I_SKIP_NONFINITE] = int(self.config.skip_nonfinite)
 
     def _init_parameters(self, C, h, A, b) -> None:
         n, m, cfg, rng = self.n_sensors, self.n_motors, self.config, self._rng
@@ -182,12 +213,7 @@ class Homeokinetic:
             ("A", A, A0, (n, m)),
             ("b", b, np.zeros(n), (n,)),
         ):
-            value = default if given is None else np.asarray(given, dtype=np.float64)
-            if value.shape != shape:
-                raise ConfigError(f"{name} must have shape {shape}, got {value.shape}")
-            if not np.all(np.isfinite(value)):
-                raise ConfigError(f"{name} has NaN or Inf entries")
-            self._block(name)[:] = value.ravel()
+            self._set_block(name, default if given is None else given, shape)
 
     @property
     def C(self) -> np.ndarray:
@@ -210,11 +236,6 @@ class Homeokinetic:
         return self._view("b", (self.n_sensors,))
 
     @property
-    def t(self) -> int:
-        """Number of steps taken (including skipped ones)."""
-        return int(self._ist[K.I_T] + self._ist[K.I_SKIPPED])
-
-    @property
     def skipped_steps(self) -> int:
         """Steps whose non-finite input was skipped (skip_nonfinite)."""
         return int(self._ist[K.I_SKIPPED])
@@ -223,69 +244,6 @@ class Homeokinetic:
     def rejected_updates(self) -> int:
         """Learning steps whose update was not finite and so not applied."""
         return int(self._ist[K.I_REJECTED])
-
-    # ---- stepping --------------------------------------------------------------------
-    def _check(self, x: Any) -> np.ndarray:
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        if x.shape != self._xshape:
-            raise SensorError(
-                f"sensor vector must have shape {self._xshape}, got {x.shape}; nothing changed"
-            )
-        return x
-
-    def _status(self, status: int, x: np.ndarray) -> None:
-        if status == K.NONFINITE_INPUT:
-            bad = np.flatnonzero(~np.isfinite(x)).tolist()
-            raise SensorError(
-                f"sensor vector has NaN or Inf at indices {bad}: {x.tolist()}; nothing changed "
-                "(set skip_nonfinite=True to hold the motors and skip such steps)"
-            )
-
-    def step(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Learn from x_t, then return the motor values y_t.
-
-        Args:
-            x: (n_sensors,) sensor values at time t.
-            out: optional (n_motors,) float64 array to write y_t into (no allocation).
-
-        Returns:
-            (n_motors,) motor values in (-1, 1): ``out``, or a new array.
-
-        Raises:
-            SensorError: wrong shape, or NaN/Inf (unless skip_nonfinite); no state changed.
-        """
-        # the common case inline: this is the hot path of every experiment
-        if (
-            out is not None
-            and type(x) is np.ndarray
-            and x.dtype == np.float64
-            and x.shape == self._xshape
-            and out.shape == self._yshape
-            and out.dtype == np.float64
-        ):
-            status = K.step_one(self._buf, self._ist, self._par, x, out, True)
-            if status:
-                self._status(status, x)
-            return out
-        return self._step(x, out, True)
-
-    def step_no_learning(self, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """Like :meth:`step` but with C, h, A, b frozen; the histories still advance."""
-        return self._step(x, out, False)
-
-    def _step(self, x: Any, out: np.ndarray | None, learn: bool) -> np.ndarray:
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != self._xshape:
-            x = self._check(x)
-        if out is None:
-            status, y = K.step(self._buf, self._ist, self._par, x, learn)
-        else:
-            if out.shape != (self.n_motors,) or out.dtype != np.float64:
-                raise HomeokinesisError(f"out must be a float64 array of shape ({self.n_motors},)")
-            y = out
-            status = K.step_one(self._buf, self._ist, self._par, x, out, learn)
-        if status:
-            self._status(status, x)
-        return y
 
     def set_sent_motors(self, y_sent: np.ndarray) -> None:
         """Record the motor values actually sent at the last step (e.g. with motor noise).
@@ -302,29 +260,7 @@ class Homeokinetic:
         off = self._layout["ysent"][0] + slot * self.n_motors
         self._buf[off : off + self.n_motors] = y_sent
 
-    def set_param(self, name: str, value: Any) -> None:
-        """Change a learning setting at run time (e.g. ``eps_c``), validated.
-
-        Settings that fix the state's shape (s4delay, s4avg, model_bias) and the
-        initialisation ones cannot change after construction.
-        """
-        fixed = {
-            "s4delay",
-            "s4avg",
-            "model_bias",
-            "init",
-            "init_c_scale",
-            "init_a_gain",
-            "init_a_gains",
-            "init_max_draws",
-        }
-        if name in fixed:
-            raise ConfigError(f"{name} cannot change after construction; make a new controller")
-        self.config = from_mapping(HomeokineticConfig, {**to_mapping(self.config), name: value})
-        self._par[:] = _params(self.config)
-        self._ist[K.I_SKIP_NONFINITE] = int(self.config.skip_nonfinite)
-
-    # ---- inspection and persistence --------------------------------------------------
+    # ---- inspection ------------------------------------------------------------------
     def _history(self, name: str, width: int, back: int) -> np.ndarray:
         d = self.config.s4delay
         slot = (self._ist[K.I_T] - back) % d
@@ -338,19 +274,9 @@ class Homeokinetic:
         (det sign, log|det|, smallest singular value, spectral radius) are evaluated
         at the current parameters and the last controller input.
         """
-        stats = self._block("stats")
-        out: dict[str, Any] = {
-            "E": float(stats[K.S_E]),
-            "xi_norm": float(stats[K.S_XI]),
-            "v_norm": float(stats[K.S_V]),
-            "t": self.t,
-            "skipped_steps": self.skipped_steps,
-            "rejected_updates": self.rejected_updates,
-            "C": self.C.copy(),
-            "h": self.h.copy(),
-            "A": self.A.copy(),
-            "b": self.b.copy(),
-        }
+        out = super().inspect()
+        out["skipped_steps"] = self.skipped_steps
+        out["rejected_updates"] = self.rejected_updates
         L = self.loop_jacobian()
         sign, logabs = np.linalg.slogdet(L)
         out["det_L_sign"] = float(sign)
@@ -398,48 +324,6 @@ class Homeokinetic:
             )[0]
         )
 
-    def save(self, path: str | Path) -> None:
-        """Store the complete state (parameters, histories, counters, random stream)."""
-        meta = {
-            "format": FORMAT_VERSION,
-            "class": "Homeokinetic",
-            "n_sensors": self.n_sensors,
-            "n_motors": self.n_motors,
-            "seed": self.seed,
-            "config": to_mapping(self.config),
-            "rng": self._rng.bit_generator.state,
-        }
-        with open(path, "wb") as f:
-            np.savez(f, buf=self._buf, ist=self._ist, meta=np.array(json.dumps(meta)))
-
-    @classmethod
-    def _blank(
-        cls, n_sensors: int, n_motors: int, config: HomeokineticConfig, seed: int | None
-    ) -> Homeokinetic:
-        """A controller with ``config`` whose state is about to be overwritten: no init
-        draws are made (they would be discarded), whatever the init mode."""
-        ctrl = cls(
-            n_sensors,
-            n_motors,
-            config=dataclasses.replace(config, init="explicit"),
-            seed=seed,
-            C=np.zeros((n_motors, n_sensors)),
-            A=np.zeros((n_sensors, n_motors)),
-        )
-        ctrl.config = config
-        return ctrl
-
-    @classmethod
-    def _from_saved(cls, meta: dict[str, Any], buf: np.ndarray, ist: np.ndarray) -> Homeokinetic:
-        config = from_mapping(HomeokineticConfig, meta["config"])
-        ctrl = cls._blank(meta["n_sensors"], meta["n_motors"], config, meta["seed"])
-        if buf.shape != ctrl._buf.shape or ist.shape != ctrl._ist.shape:
-            raise HomeokinesisError("saved controller state does not match its configuration")
-        ctrl._buf[:] = buf
-        ctrl._ist[:] = ist
-        ctrl._rng.bit_generator.state = meta["rng"]
-        return ctrl
-
 
 def _pad(M: np.ndarray, rows: int, cols: int) -> np.ndarray:
     out = np.zeros((rows, cols))
@@ -459,17 +343,3 @@ def _params(cfg: HomeokineticConfig) -> np.ndarray:
     par[K.P_OFFSET] = cfg.error_offset
     par[K.P_DAMPING] = cfg.damping
     return par
-
-
-def load_controller(path: str | Path) -> Homeokinetic:
-    """Load a controller stored by ``save``; it continues bit for bit."""
-    with np.load(path, allow_pickle=False) as f:
-        meta = json.loads(str(f["meta"]))
-        buf = f["buf"].copy()
-        ist = f["ist"].copy()
-    if meta.get("format") != FORMAT_VERSION:
-        raise HomeokinesisError(f"{path}: unknown controller file format {meta.get('format')!r}")
-    kinds = {"Homeokinetic": Homeokinetic}
-    if meta.get("class") not in kinds:
-        raise HomeokinesisError(f"{path}: unknown controller class {meta.get('class')!r}")
-    return kinds[meta["class"]]._from_saved(meta, buf, ist)

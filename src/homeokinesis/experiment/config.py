@@ -8,11 +8,22 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable
+import typing
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
-from homeokinesis.config import param, validate
+from homeokinesis.config import (
+    TAG,
+    from_mapping,
+    param,
+    parse_value,
+    replace_path,
+    to_mapping,
+    validate,
+)
 from homeokinesis.controllers import HomeokineticConfig
+from homeokinesis.controllers.registry import RULES, rule_config
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.snake import SnakeConfig
 from homeokinesis.robots.stamper import StamperConfig
@@ -20,6 +31,9 @@ from homeokinesis.robots.world import Obstacle, WorldConfig
 from homeokinesis.wiring import NoiseConfig, WiringConfig
 
 ROBOTS = ("snake", "stamper")
+
+# The settings of any registered rule; the `rule` field says which (a tagged union).
+ControllerConfig = typing.Union[tuple(r.config for r in RULES.values())]  # noqa: UP007
 EVENT_KINDS = ("move_body", "set_param", "add_obstacle", "remove_obstacle", "move_obstacle")
 
 
@@ -86,15 +100,18 @@ class RunConfig:
         0.01, "time between controller steps, s; an integer multiple of world.timestep", gt=0.0
     )
     log_every: int = param(1, "log signals every k-th control step", ge=1)
-    param_log_every: int = param(10, "log C, h, A, b every k-th control step", ge=1)
+    param_log_every: int = param(
+        10, "log the controller's matrices (its params()) every k-th control step", ge=1
+    )
     chunk_steps: int = param(10_000, "control steps per Parquet chunk file", ge=1)
     checkpoint_every: int = param(50_000, "control steps between checkpoints", ge=1)
     learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
     world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     snake: SnakeConfig = param(default_factory=SnakeConfig, help="the snake's body")
     stamper: StamperConfig = param(default_factory=StamperConfig, help="the rocking stamper's body")
-    controller: HomeokineticConfig = param(
-        default_factory=HomeokineticConfig, help="the controller of every agent"
+    controller: ControllerConfig = param(
+        default_factory=HomeokineticConfig,
+        help="the controller of every agent; controller.rule picks the learning rule",
     )
     wiring: WiringConfig = param(
         default_factory=WiringConfig, help="noise between robot and controller"
@@ -142,11 +159,11 @@ class RunConfig:
             }:
                 raise ConfigError(f"event at step {e.step}: no obstacle {e.target!r}")
             if e.kind == "set_param":
-                if e.target not in {f.name for f in dataclasses.fields(HomeokineticConfig)}:
-                    valid = ", ".join(f.name for f in dataclasses.fields(HomeokineticConfig))
+                names = [f.name for f in dataclasses.fields(self.controller) if f.name != TAG]
+                if e.target not in names:
                     raise ConfigError(
-                        f"event at step {e.step}: unknown controller setting {e.target!r}; "
-                        f"valid: {valid}"
+                        f"event at step {e.step}: unknown setting {e.target!r} of rule "
+                        f"{self.controller.rule!r}; valid: {', '.join(names)}"
                     )
 
     @property
@@ -274,24 +291,87 @@ SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
 }
 
 
-def scenario(name: str) -> RunConfig:
-    """The default config of a named scenario.
+# Each robot's settings of each rule other than the scenario's own (the paper rule's are
+# in the scenario functions above), chosen and measured as the README says.
+RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {}
+
+
+def scenario(name: str, *, rule: str | None = None) -> RunConfig:
+    """The default config of a named scenario, with the learning rule ``rule`` if given.
+
+    A rule other than the scenario's own gets that robot's settings for it
+    (:data:`RULE_DEFAULTS`), or the rule's defaults.
 
     Raises:
-        ConfigError: unknown name, listing the valid ones.
+        ConfigError: unknown scenario or rule, listing the valid ones.
     """
     if name not in SCENARIOS:
         raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
-    return SCENARIOS[name][0]()
+    cfg = SCENARIOS[name][0]()
+    if rule is not None and rule != cfg.controller.rule:
+        settings = RULE_DEFAULTS.get((cfg.robot, rule), {})
+        cfg = dataclasses.replace(cfg, controller=rule_config(rule, **settings))
+    return cfg
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def build_config(
+    name: str,
+    *,
+    file: Mapping[str, Any] | None = None,
+    settings: list[tuple[str, str]] = (),
+    **fields: Any,
+) -> RunConfig:
+    """A scenario's config with a TOML file's settings, then ``--set`` pairs, then fields.
+
+    The learning rule is picked first (``controller.rule`` from ``settings``, else from
+    ``file``), so the scenario's settings for that rule are the base the rest changes.
+
+    Args:
+        name: scenario name.
+        file: the mapping of a TOML config file (same names as config.toml).
+        settings: (dotted key, value text) pairs, as ``--set key=value``.
+        **fields: top-level fields (e.g. steps, seed); None values are skipped.
+    """
+    rule = None
+    controller = (file or {}).get("controller")
+    if isinstance(controller, Mapping) and TAG in controller:
+        rule = controller[TAG]
+    for key, value in settings:
+        if key == f"controller.{TAG}":
+            rule = parse_value(value)
+    if rule is not None and rule not in RULES:
+        raise ConfigError(
+            f"controller.{TAG} = {rule!r} is not valid; choose one of: "
+            + ", ".join(repr(r) for r in RULES)
+        )
+    cfg = scenario(name, rule=rule)
+    if file:
+        cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), file))
+    for key, value in settings:
+        cfg = replace_path(cfg, key, parse_value(value))
+    for key, value in fields.items():
+        if value is not None:
+            cfg = replace_path(cfg, key, value)
+    return cfg
 
 
 __all__ = [
     "EVENT_KINDS",
+    "RULE_DEFAULTS",
     "SCENARIOS",
+    "ControllerConfig",
     "Event",
     "NoiseConfig",
     "Obstacle",
     "Placement",
     "RunConfig",
+    "build_config",
     "scenario",
 ]

@@ -25,8 +25,8 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from homeokinesis.controllers import Homeokinetic, load_controller
-from homeokinesis.controllers import kernel as K
+from homeokinesis.controllers import Controller, load_controller, make_controller
+from homeokinesis.controllers.fused import fused_step
 from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment.config import Event, RunConfig
 from homeokinesis.experiment.logs import ChunkWriter
@@ -45,16 +45,15 @@ class Agent:
 
     prefix: str
     robot: Robot
-    controller: Homeokinetic
+    controller: Controller
     wiring: Wiring
     x: np.ndarray  # (n,) view into the current signals row
     y: np.ndarray  # (m,) view
-    stats: np.ndarray  # (2,) view: E, |xi|
+    stats: np.ndarray  # (k,) view: the controller's stats
     obs: np.ndarray  # (k_raw,) view: the raw observables; the rest is derived per chunk
     obs_cols: slice  # columns of all its observables in the signals row
-    ctrl_stats: np.ndarray  # (2,) view into the controller's state: E, |xi|
-    ctrl_params: np.ndarray  # view of C, h, A, b in the controller's state
-    params: slice  # columns of C, h, A, b in the params row
+    ctrl_stats: np.ndarray  # (k,) live view of the controller's stats (stats_view)
+    ctrl_params: list[tuple[slice, np.ndarray]]  # params row columns <- flat live views
 
 
 ROBOT_CLASSES: dict[str, type[Robot]] = {"snake": Snake, "stamper": Stamper}
@@ -118,19 +117,24 @@ class Simulation:
             self._set_obstacle_present(o.name, False)
         self.step = 0
         self.interrupted = False
-        self.fuse = True  # use kernel.wired_step where a robot allows it
+        self.fuse = True  # one compiled call per agent step where robot and controller allow
 
-        seeds = np.random.SeedSequence(cfg.seed).spawn(len(robots))
-        self._build_logs(robots)
-        self.agents: list[Agent] = []
-        for robot, seq in zip(robots, seeds):
-            ctrl_seq, wiring_seq = seq.spawn(2)
-            ctrl = Homeokinetic(
+        # one child seed sequence per agent, split into (controller, wiring)
+        pairs = [seq.spawn(2) for seq in np.random.SeedSequence(cfg.seed).spawn(len(robots))]
+        controllers = {
+            robot.prefix: make_controller(
+                cfg.controller.rule,
                 robot.n_sensors,
                 robot.n_motors,
                 config=cfg.controller,
                 seed=int(ctrl_seq.generate_state(1, dtype=np.uint64)[0]),
             )
+            for robot, (ctrl_seq, _) in zip(robots, pairs)
+        }
+        self._build_logs(robots, controllers)
+        self.agents: list[Agent] = []
+        for robot, (_, wiring_seq) in zip(robots, pairs):
+            ctrl = controllers[robot.prefix]
             wiring = Wiring(ctrl, cfg.wiring, np.random.default_rng(wiring_seq))
             self.agents.append(self._agent(robot, ctrl, wiring))
         self.events_at: dict[int, list[Event]] = {}
@@ -139,27 +143,31 @@ class Simulation:
         self._geom_agent = self._geom_owner(robots)
 
     # ---- logging layout --------------------------------------------------------------
-    def _build_logs(self, robots: list[Robot]) -> None:
+    def _build_logs(self, robots: list[Robot], controllers: dict[str, Controller]) -> None:
         cols = ["step", "time"]
         pcols = ["step"]
         self._slots: dict[str, dict[str, slice]] = {}
         for r in robots:
             p, n, m = r.prefix, r.n_sensors, r.n_motors
             slots = {}
+            ctrl = controllers[p]
             for key, names in (
                 ("x", [f"{p}/x{i}" for i in range(n)]),
                 ("y", [f"{p}/y{i}" for i in range(m)]),
-                ("stats", [f"{p}/E", f"{p}/xi_norm"]),
+                ("stats", [f"{p}/{s}" for s in ctrl.stats_names()]),
                 ("obs", [f"{p}/{o}" for o in r.observable_names]),
             ):
                 slots[key] = slice(len(cols), len(cols) + len(names))
                 cols += names
-            start = len(pcols)
-            pcols += [f"{p}/C{i}_{j}" for i in range(m) for j in range(n)]
-            pcols += [f"{p}/h{i}" for i in range(m)]
-            pcols += [f"{p}/A{i}_{j}" for i in range(n) for j in range(m)]
-            pcols += [f"{p}/b{i}" for i in range(n)]
-            slots["params"] = slice(start, len(pcols))
+            # a rule's own matrices, by the names its params() gives: C0_1, h2, S1_0, ...
+            for name, value in ctrl.params().items():
+                start = len(pcols)
+                if value.ndim == 1:
+                    pcols += [f"{p}/{name}{i}" for i in range(value.shape[0])]
+                else:
+                    rows, cols_ = value.shape
+                    pcols += [f"{p}/{name}{i}_{j}" for i in range(rows) for j in range(cols_)]
+                slots[f"param:{name}"] = slice(start, len(pcols))
             self._slots[p] = slots
         self._pairs = [(ia, ib) for ia in range(len(robots)) for ib in range(ia + 1, len(robots))]
         self._contact_slice = slice(len(cols), len(cols) + len(self._pairs))
@@ -186,11 +194,8 @@ class Simulation:
         else:
             self.signals = self.params = None
 
-    def _agent(self, robot: Robot, ctrl: Homeokinetic, wiring: Wiring) -> Agent:
+    def _agent(self, robot: Robot, ctrl: Controller, wiring: Wiring) -> Agent:
         s = self._slots[robot.prefix]
-        lay = ctrl._layout
-        o_st = lay["stats"][0]
-        n_par = lay["xraw"][0]  # C, h, A, b come first and are contiguous
         return Agent(
             prefix=robot.prefix,
             robot=robot,
@@ -201,9 +206,8 @@ class Simulation:
             stats=self._row[s["stats"]],
             obs=self._row[s["obs"].start : s["obs"].start + robot.n_raw_observables],
             obs_cols=s["obs"],
-            ctrl_stats=ctrl._buf[o_st + K.S_E : o_st + K.S_XI + 1],
-            ctrl_params=ctrl._buf[:n_par],
-            params=s["params"],
+            ctrl_stats=ctrl.stats_view(),
+            ctrl_params=[(s[f"param:{k}"], v.reshape(-1)) for k, v in ctrl.params().items()],
         )
 
     def _geom_owner(self, robots: list[Robot]) -> np.ndarray:
@@ -326,7 +330,8 @@ class Simulation:
                     prow = par.next_row()
                     prow[0] = step
                     for a in agents:
-                        prow[a.params] = a.ctrl_params
+                        for cols, values in a.ctrl_params:
+                            prow[cols] = values
                 mj_step(model, data, nstep=substeps)
                 step += 1
                 self.step = step
@@ -359,33 +364,32 @@ class Simulation:
         """One agent's sensors -> noise -> controller -> motors, as one callable.
 
         Robots whose input and output are linear in MjData arrays, with no motor noise,
-        get one compiled call (kernel.wired_step); the rest the separate calls. Both give
+        get one compiled call (controllers.fused); the rest the separate calls. Both give
         the same numbers (tested); the fused one is about 2 us faster per step.
         """
         data, x, y = self.data, a.x, a.y
         ctrl, wiring = a.controller, a.wiring
         linear = a.robot.linear_io(data) if self.fuse else None
+        read, wire, write = a.robot.read_sensors, wiring.step, a.robot.write_motors
         if linear is None or wiring.config.motor_noise.kind != "none":
-            read, wire, write = a.robot.read_sensors, wiring.step, a.robot.write_motors
-
-            def separate() -> None:
-                read(data, x)
-                wire(x, y, learn)
-                write(data, y)
-
-            return separate
+            return separate_step(read, wire, write, data, x, y, learn)
+        kernel = ctrl.kernel()
+        if kernel is None:
+            return separate_step(read, wire, write, data, x, y, learn)
         src, divisor, dst, gain = linear
         noisy = np.empty_like(x)
         zeros = np.zeros_like(x)
         has_noise = wiring.config.sensor_noise.kind != "none"
         sample = wiring.sensor_noise.sample
-        buf, ist, par, wired = ctrl._buf, ctrl._ist, ctrl._par, K.wired_step
+        wired = fused_step(kernel.step_one)
+        buf, ist, par = kernel.buf, kernel.ist, kernel.par
+        check = ctrl.raise_for_status
 
         def fused() -> None:
             noise = sample() if has_noise else zeros
             status = wired(src, divisor, noise, x, noisy, buf, ist, par, y, dst, gain, learn)
             if status:
-                ctrl._status(status, noisy)
+                check(status, noisy)
 
         return fused
 
@@ -478,6 +482,11 @@ class Simulation:
         self.step = int(state["step"])
         for a in self.agents:
             ctrl = load_controller(checkpoint_dir / f"controller-{a.prefix}.npz")
+            if ctrl.stats_names() != a.controller.stats_names() or ctrl.rule != a.controller.rule:
+                raise HomeokinesisError(
+                    f"{checkpoint_dir}: its controller ({ctrl.rule}) does not match the run's "
+                    f"({a.controller.rule})"
+                )
             fresh = self._agent(a.robot, ctrl, a.wiring)
             a.controller, a.ctrl_stats, a.ctrl_params = ctrl, fresh.ctrl_stats, fresh.ctrl_params
             a.wiring.controller = ctrl
@@ -496,6 +505,17 @@ class Simulation:
     def model_xml(self) -> str:
         """The compiled world as MJCF text."""
         return model_xml(self.spec)
+
+
+def separate_step(read, wire, write, data, x, y, learn) -> Callable[[], None]:
+    """Sensors, wiring and motors as three calls (any robot, any controller)."""
+
+    def separate() -> None:
+        read(data, x)
+        wire(x, y, learn)
+        write(data, y)
+
+    return separate
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:

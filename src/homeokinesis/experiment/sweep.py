@@ -11,8 +11,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from homeokinesis.config import parse_value, replace_path
-from homeokinesis.experiment.config import RunConfig, scenario
+from homeokinesis.experiment.config import RunConfig, build_config
 
 
 def run_one(cfg: RunConfig, out: Path, *, plots: bool = False) -> dict[str, Any]:
@@ -57,11 +56,7 @@ def run_seeds(
         workers: processes in parallel.
         plots: also draw each run's plots.
     """
-    base = scenario(name)
-    for key, value in settings:
-        base = replace_path(base, key, parse_value(value))
-    if steps is not None:
-        base = dataclasses.replace(base, steps=steps)
+    base = build_config(name, settings=list(settings), steps=steps)
     jobs = [(dataclasses.replace(base, seed=s), str(Path(out) / f"seed{s}"), plots) for s in seeds]
     if workers <= 1:
         return [_job(j) for j in jobs]

@@ -1,0 +1,151 @@
+"""The learning rules, registered in one place, and the functions that build any of them.
+
+A rule is registered by one :class:`Rule` entry in :data:`RULES` below: its controller
+class, its settings class and, where LpzRobots has it, the adapter that turns an
+LpzRobots setup into ours. Nothing else in the package lists the rules.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from homeokinesis.config import from_mapping, to_mapping
+from homeokinesis.controllers.base import Controller, read_saved
+from homeokinesis.errors import ConfigError, HomeokinesisError
+
+LpzAdapter = Callable[..., tuple[dict[str, Any], dict[str, Any]]]
+"""adapter(n_sensors, n_motors, params, conf) -> (settings, constructor keywords)."""
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One learning rule: what builds it, what configures it, what ports it."""
+
+    name: str
+    controller: type
+    config: type
+    description: str
+    lpzrobots: Mapping[str, LpzAdapter] = field(default_factory=dict)
+
+
+def _entries() -> list[Rule]:
+    from homeokinesis.controllers.homeokinetic import Homeokinetic, HomeokineticConfig
+
+    rules = [
+        Rule(
+            "homeokinetic",
+            Homeokinetic,
+            HomeokineticConfig,
+            "the paper's rule (Der, Hesse, Martius 2006), exact gradient",
+        ),
+    ]
+    from homeokinesis.controllers.sox import Sox, SoxConfig
+    from homeokinesis.controllers.sox import adapter as sox_adapter
+
+    rules.append(
+        Rule(
+            "sox",
+            Sox,
+            SoxConfig,
+            "Sox of The Playful Machine (Der & Martius), as LpzRobots: extended model, act first",
+            lpzrobots={"Sox": sox_adapter},
+        )
+    )
+    return rules
+
+
+RULES: dict[str, Rule] = {r.name: r for r in _entries()}
+DEFAULT_RULE = "homeokinetic"
+
+
+def rule_of(name: str) -> Rule:
+    """The registered rule ``name``, or a ConfigError listing the valid ones."""
+    if name not in RULES:
+        raise ConfigError(f"unknown rule {name!r}; valid rules: {', '.join(RULES)}")
+    return RULES[name]
+
+
+def rule_config(name: str, **settings: Any) -> Any:
+    """The validated settings dataclass of rule ``name`` with ``settings`` applied."""
+    cls = rule_of(name).config
+    return from_mapping(cls, {"rule": name, **settings})
+
+
+def make_controller(
+    rule: str = DEFAULT_RULE,
+    n_sensors: int = 1,
+    n_motors: int = 1,
+    *,
+    seed: int | None = None,
+    config: Any = None,
+    **settings: Any,
+) -> Controller:
+    """Build a controller of any registered rule.
+
+    Args:
+        rule: "homeokinetic" (the paper's), "sox" or "dep".
+        n_sensors, n_motors: dimensions.
+        seed: seed of the rule's initial random draws (rules without any ignore it).
+        config: a settings dataclass of that rule; ``settings`` override its fields.
+
+    Raises:
+        ConfigError: unknown rule or setting, or an invalid value, naming the valid ones.
+    """
+    entry = rule_of(rule)
+    if config is not None:
+        if not isinstance(config, entry.config):
+            raise ConfigError(
+                f"config is a {type(config).__name__}; rule {rule!r} takes {entry.config.__name__}"
+            )
+        settings = {**to_mapping(config), **settings}
+    cfg = rule_config(rule, **{k: v for k, v in settings.items() if k != "rule"})
+    return entry.controller(n_sensors, n_motors, config=cfg, seed=seed)
+
+
+def load_controller(path: str | Path) -> Controller:
+    """Load a controller stored by its ``save``, of whichever rule; it continues bit for bit."""
+    meta, buf, ist = read_saved(path)
+    rule = meta.get("rule")
+    if rule is None:  # files of format 1 written before there were several rules
+        by_class = {r.controller.__name__: r.name for r in RULES.values()}
+        rule = by_class.get(meta.get("class"))
+    if rule not in RULES:
+        raise HomeokinesisError(f"{path}: unknown controller rule {rule!r}")
+    try:
+        return RULES[rule].controller.from_saved(meta, buf, ist, str(path))
+    except (KeyError, TypeError) as exc:
+        raise HomeokinesisError(f"{path}: damaged controller file ({exc!r})") from None
+
+
+def from_lpzrobots(
+    controller: str,
+    n_sensors: int,
+    n_motors: int,
+    *,
+    params: Mapping[str, Any],
+    conf: Mapping[str, Any] | None = None,
+) -> Controller:
+    """Our controller equivalent to an LpzRobots controller and its settings.
+
+    Args:
+        controller: the LpzRobots class name, e.g. "Sox", "DEP", "InvertNChannelController".
+        n_sensors, n_motors: dimensions.
+        params: its parameters by their LpzRobots names (epsC, epsA, urate, ...).
+        conf: its configuration struct's fields (initFeedbackStrength, steps4Delay, ...).
+
+    Raises:
+        ConfigError: an unknown class, parameter or conf name, or a value we cannot
+            honour, naming it.
+    """
+    adapters = {name: (r, a) for r in RULES.values() for name, a in r.lpzrobots.items()}
+    if controller not in adapters:
+        raise ConfigError(
+            f"unknown LpzRobots controller {controller!r}; supported: {', '.join(adapters)}"
+        )
+    entry, adapt = adapters[controller]
+    settings, keywords = adapt(n_sensors, n_motors, dict(params), dict(conf or {}))
+    cfg = rule_config(entry.name, **settings)
+    return entry.controller(n_sensors, n_motors, config=cfg, **keywords)
