@@ -10,7 +10,7 @@ import pytest
 
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.snake import Snake, SnakeConfig
-from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings
+from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings, model_xml
 
 CONTROL_INTERVAL = 0.01  # s, as in the experiments
 PITCH = (0.0, 1.0, 0.0)
@@ -294,10 +294,29 @@ def test_two_snakes_own_disjoint_state() -> None:
         {"max_force": math.inf},
         {"joint_armature": -0.1},
         {"rgba": (1.0, 0.0, 0.0)},
+        {"kp": 0.0},
+        {"kp": math.nan},
+        {"kd": -1.0},
     ],
 )
 def test_invalid_config_raises(kwargs: dict) -> None:
     with pytest.raises(ConfigError):
+        SnakeConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"sensors": "torque"}, r"sensors must be one of \('velocity', 'angle'\), got 'torque'"),
+        ({"sensors": "Angle"}, r"sensors must be one of \('velocity', 'angle'\)"),
+        ({"servo": "torque"}, r"servo must be one of \('velocity', 'position'\), got 'torque'"),
+        ({"servo": ""}, r"servo must be one of \('velocity', 'position'\), got ''"),
+        ({"kp": -5.0}, r"kp must be > 0, got -5.0"),
+        ({"kd": -0.5}, r"kd must be >= 0, got -0.5"),
+    ],
+)
+def test_bad_modes_and_gains_are_rejected_with_the_choices(kwargs: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
         SnakeConfig(**kwargs)
 
 
@@ -311,3 +330,202 @@ def test_every_config_field_has_help() -> None:
 
     for f in dataclasses.fields(SnakeConfig):
         assert f.metadata.get("help"), f.name
+
+
+# ---- sensor and servo modes ----------------------------------------------------------
+
+MODES = [
+    {"sensors": "velocity", "servo": "velocity"},
+    {"sensors": "velocity", "servo": "position"},
+    {"sensors": "angle", "servo": "velocity"},
+    {"sensors": "angle", "servo": "position"},
+]
+
+
+def hinge_qpos(snake: Snake, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """The hinge angles by name, (n_motors,), rad."""
+    return np.array([data.joint(f"snake0/{n}").qpos[0] for n in snake.joint_names])
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"dof": 2}, {"joint_axes": "pitch"}])
+def test_default_model_is_the_velocity_snakes(kwargs: dict) -> None:
+    snake = Snake(SnakeConfig(**kwargs))
+    spec, model = build_world([snake], WorldConfig())
+    explicit = Snake(SnakeConfig(sensors="velocity", servo="velocity", **kwargs))
+    spec_explicit, _ = build_world([explicit], WorldConfig())
+    assert model_xml(spec) == model_xml(spec_explicit)
+    xml = model_xml(spec)
+    assert "jointpos" not in xml and "pos_j" not in xml
+    assert model.nu == model.nsensor == snake.n_motors
+    assert set(model.sensor_type.tolist()) == {int(mujoco.mjtSensor.mjSENS_JOINTVEL)}
+    assert snake.angle_sensor_slice is None
+    # velocity servos: gain kv on the velocity, no position term
+    np.testing.assert_allclose(model.actuator_gainprm[:, 0], snake.config.kv)
+    np.testing.assert_allclose(
+        model.actuator_biasprm[:, :3], [[0.0, 0.0, -snake.config.kv]] * model.nu
+    )
+
+
+def test_angle_sensors_add_one_jointpos_sensor_per_hinge() -> None:
+    snake, model, _ = make(SnakeConfig(sensors="angle", dof=2))
+    n = snake.n_motors
+    assert model.nsensor == 2 * n  # jointvel, then jointpos
+    for local in snake.joint_names:
+        sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, f"snake0/pos_{local}")
+        assert model.sensor_type[sid] == mujoco.mjtSensor.mjSENS_JOINTPOS
+        jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"snake0/{local}")
+        assert model.sensor_objid[sid] == jid
+    assert snake.angle_sensor_slice == slice(n, 2 * n)
+    assert model.nu == n  # no new actuators
+
+
+def test_position_servo_targets_angles_with_kp_kd() -> None:
+    config = SnakeConfig(servo="position", kp=1234.0, kd=56.0)
+    snake, model, data = make(config)
+    assert model.nsensor == snake.n_motors  # velocity sensors: no jointpos sensors
+    r, f = config.joint_range, config.max_force
+    np.testing.assert_allclose(model.actuator_ctrlrange, [[-r, r]] * 5)  # y clamped to 1
+    np.testing.assert_allclose(model.actuator_forcerange, [[-f, f]] * 5)
+    np.testing.assert_allclose(model.actuator_gainprm[:, 0], 1234.0)
+    np.testing.assert_allclose(model.actuator_biasprm[:, :3], [[0.0, -1234.0, -56.0]] * 5)
+    y = np.array([0.5, -1.0, 0.0, 0.25, 2.0])
+    snake.write_motors(data, y)
+    np.testing.assert_array_equal(data.ctrl, y * r)
+
+
+def test_position_servo_ctrl_is_in_radians_for_a_bare_spec_in_degrees() -> None:
+    spec = mujoco.MjSpec()  # compiler.degree is True
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1])
+    snake = Snake(SnakeConfig(servo="position", sensors="angle"))
+    snake.attach(spec)
+    model = spec.compile()
+    snake.bind(model)
+    np.testing.assert_allclose(model.actuator_ctrlrange[0], [-math.pi / 4, math.pi / 4])
+    np.testing.assert_allclose(model.jnt_range[1], [-math.pi / 4, math.pi / 4])
+
+
+@pytest.mark.parametrize("servo", ["velocity", "position"])
+def test_angle_sensors_are_joint_angles_over_joint_range(servo: str) -> None:
+    snake, model, data = make(SnakeConfig(sensors="angle", servo=servo, dof=2))
+    rng = np.random.default_rng(6)
+    x = np.empty(snake.n_sensors)
+    for step in range(200):
+        if step % 5 == 0:
+            y = rng.uniform(-1, 1, snake.n_motors)
+        snake.write_motors(data, y)
+        mujoco.mj_step(model, data)
+    snake.read_sensors(data, x)
+    q = hinge_qpos(snake, model, data)
+    np.testing.assert_array_equal(x, q / snake.config.joint_range)
+    assert np.abs(x).max() > 0.1  # it moved
+    # the jointpos sensors agree once re-evaluated at the current state
+    mujoco.mj_forward(model, data)
+    np.testing.assert_allclose(
+        data.sensordata[snake.angle_sensor_slice] / snake.config.joint_range,
+        x,
+        rtol=1e-12,
+        atol=1e-15,
+    )
+    check_no_warnings(model, data)
+
+
+@pytest.mark.parametrize("servo", ["velocity", "position"])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_angle_sensors_reach_plus_minus_one_at_the_limits(servo: str, sign: float) -> None:
+    snake, model, data = make(SnakeConfig(sensors="angle", servo=servo))
+    xs = drive(snake, model, data, np.full(snake.n_motors, sign), 100)  # 1 s into the limit
+    # MuJoCo's joint limits are soft: a joint pushed into its limit with up to max_force
+    # rests about 1 % past it (an impact overshoots more, for some 50-90 ms)
+    np.testing.assert_allclose(xs[-1], sign, atol=0.02)
+    assert np.abs(xs[-20:]).max() <= 1.02
+    check_no_warnings(model, data)
+
+
+@pytest.mark.parametrize("joint_axes", ["alternating", "yaw"])
+def test_position_servo_holds_a_constant_command(joint_axes: str) -> None:
+    # lying on the floor, gravity on: 1 s of y = 0.5 on every joint (paper start pose)
+    config = SnakeConfig(sensors="angle", servo="position", joint_axes=joint_axes)
+    snake, model, data = make(config)
+    y = np.full(snake.n_motors, 0.5)
+    drive(snake, model, data, y, 90)
+    forces = []
+    speeds = []
+    for _ in range(50):  # the last 0.1 s, every physics step
+        snake.write_motors(data, y)
+        mujoco.mj_step(model, data)
+        forces.append(data.actuator_force.copy())
+        speeds.append(data.qvel[snake.hinge_dof_adr].copy())
+    check_no_warnings(model, data)
+    q = hinge_qpos(snake, model, data)
+    np.testing.assert_allclose(q, 0.5 * config.joint_range, rtol=0.03)
+    x = np.empty(snake.n_sensors)
+    snake.read_sensors(data, x)
+    np.testing.assert_allclose(x, 0.5, atol=0.015)
+    # settled, no chattering: the joints are still and the torques do not flip sign
+    # from one physics step to the next
+    assert np.abs(np.array(speeds)).max() < 0.05  # rad/s
+    signs = np.sign(np.array(forces))
+    assert not (signs[1:] * signs[:-1] < 0).any()
+
+
+def test_position_servo_steps_within_a_few_control_steps() -> None:
+    # an end pitch joint, lying on the floor, stepped from 0 to half the range: torque
+    # limited, it rises 10-90 % in about 90 ms without overshoot (see SnakeConfig.kp)
+    config = SnakeConfig(sensors="angle", servo="position")
+    snake, model, data = make(config)
+    mujoco.mj_step(model, data, nstep=50)
+    y = np.zeros(snake.n_motors)
+    k = channel(snake, "j0_pitch")
+    y[k] = 0.5
+    xs = drive(snake, model, data, y, 40)[:, k] / 0.5
+    assert xs[2] > 0.1  # moving after 3 steps
+    assert xs[14] > 0.9  # near the target after 15
+    assert xs.max() < 1.03  # no overshoot to speak of
+    np.testing.assert_allclose(xs[20:], 1.0, atol=0.03)
+    check_no_warnings(model, data)
+
+
+@pytest.mark.parametrize("kwargs", MODES)
+def test_random_commands_stay_finite_without_warnings_in_every_mode(kwargs: dict) -> None:
+    snake, model, data = make(SnakeConfig(dof=2, **kwargs))
+    rng = np.random.default_rng(12)
+    for step in range(1500):
+        if step % 5 == 0:
+            y = rng.uniform(-1.0, 1.0, snake.n_motors)
+        snake.write_motors(data, y)
+        mujoco.mj_step(model, data)
+    check_no_warnings(model, data)
+    x = np.empty(snake.n_sensors)
+    snake.read_sensors(data, x)
+    assert np.isfinite(data.qpos).all()
+    assert np.isfinite(x).all()
+
+
+@pytest.mark.parametrize("kwargs", MODES)
+def test_linear_io_agrees_with_read_sensors_and_write_motors(kwargs: dict) -> None:
+    config = SnakeConfig(**kwargs)
+    snake, model, data = make(config)
+    linear = snake.linear_io(data)
+    assert linear is not None
+    src, divisor, dst, gain = linear
+    assert divisor == (config.joint_range if config.sensors == "angle" else config.max_speed)
+    assert gain == (config.joint_range if config.servo == "position" else config.max_speed)
+    assert np.shares_memory(dst, data.ctrl)
+    rng = np.random.default_rng(7)
+    x_ref = np.empty(snake.n_sensors)
+    ctrl_ref = np.empty(snake.n_motors)
+    for _ in range(30):
+        y = rng.uniform(-1, 1, snake.n_motors)
+        snake.write_motors(data, y)
+        ctrl_ref[:] = data.ctrl
+        data.ctrl[:] = 0.0
+        for k in range(snake.n_motors):  # as kernel.wired_step does it
+            dst[k] = y[k] * gain
+        np.testing.assert_array_equal(data.ctrl, ctrl_ref)
+        mujoco.mj_step(model, data, nstep=5)
+        snake.read_sensors(data, x_ref)
+        np.testing.assert_array_equal(src / divisor, x_ref)  # views: always current
+    assert np.abs(x_ref).max() > 0.05
+    # views into the data: a second call returns the same arrays
+    again = snake.linear_io(data)
+    assert again[0] is src and again[2] is dst

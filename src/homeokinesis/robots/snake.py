@@ -1,15 +1,29 @@
 """The snake of Der, Hesse and Martius (2006), Section 4: a chain of capsules on a plane.
 
 ``n_segments`` capsules (1 m long, radius 0.1 m) are chained by hinge joints; the first
-segment carries a free joint. Each hinge DOF is one sensorimotor channel:
+segment carries a free joint. Each hinge DOF is one sensorimotor channel, its motor
+set by ``servo`` and its sensor by ``sensors`` (``q_i`` the hinge angle, ``qdot_i`` its
+angular velocity, 0 when the snake lies straight):
 
-* motor ``y_i`` in [-1, 1] is a desired angular velocity ``y_i * max_speed`` (rad/s),
-  tracked by a MuJoCo velocity servo, torque ``clip(kv * (y_i max_speed - qdot_i),
-  +-max_force)``;
-* sensor ``x_i = qdot_i / max_speed``, the measured angular velocity in the same units,
-  so that with a good servo ``x_{t+1} ~ a * y_t`` with ``a`` close to 1 (a ``jointvel``
-  sensor per hinge is in the model too).
+* ``servo="velocity"`` (the paper's, default): motor ``y_i`` in [-1, 1] is a desired
+  angular velocity ``y_i * max_speed`` (rad/s), tracked by a MuJoCo velocity servo,
+  torque ``clip(kv * (y_i max_speed - qdot_i), +-max_force)``;
+* ``servo="position"``: motor ``y_i`` in [-1, 1] is a desired angle ``y_i * joint_range``
+  (rad; the joint range maps onto [-1, 1]), tracked by a MuJoCo position servo, torque
+  ``clip(kp * (y_i joint_range - q_i) - kd * qdot_i, +-max_force)``, as in Der and
+  Martius (2015) for the DEP rule;
+* ``sensors="velocity"`` (the paper's, default): ``x_i = qdot_i / max_speed``, the
+  measured angular velocity in the velocity servo's units, so that with a good velocity
+  servo ``x_{t+1} ~ a * y_t`` with ``a`` close to 1;
+* ``sensors="angle"``: ``x_i = q_i / joint_range``, the joint angle, in [-1, 1] between
+  the limits (position-like sensors, as DEP needs; with the position servo
+  ``x_{t+1} ~ y_t`` once the servo has settled). MuJoCo's joint limits are soft and
+  ``x`` is not clipped (``linear_io`` stays exact): a joint driven into its limit
+  overshoots it by up to about 13 % for some 50-90 ms; a velocity servo pushing on at
+  full torque then holds it 1-2 % past, a position servo (target at most the limit) at it.
 
+A ``jointvel`` sensor per hinge is in the model in every mode, a ``jointpos`` sensor per
+hinge only with ``sensors="angle"`` (the default model is the velocity snake's, unchanged).
 The controller knows nothing else about the body (paper, Figure 4). The logged
 observables are the segment centres, the snake's centre and the highest and lowest
 segment centre heights (paper, Figure 8: 0.1 m lying, 0.5 m upright).
@@ -28,6 +42,8 @@ from homeokinesis.robots.base import Robot
 
 _AXES = {"pitch": (0.0, 1.0, 0.0), "yaw": (0.0, 0.0, 1.0)}
 _JOINT_AXES_CHOICES = ("alternating", "pitch", "yaw")
+_SENSORS_CHOICES = ("velocity", "angle")
+_SERVO_CHOICES = ("velocity", "position")
 
 
 @dataclass(frozen=True)
@@ -66,7 +82,11 @@ class SnakeConfig:
     # enough to resolve per control step. Measured (issue 3 note): 5 rad/s never jumped
     # in 200 000 steps; 8 rad/s with a strong servo jumped every ~3 s.
     max_speed: float = field(
-        default=6.0, metadata={"help": "desired angular velocity at motor value 1, rad/s"}
+        default=6.0,
+        metadata={
+            "help": "desired angular velocity at motor value 1 (velocity servo) and "
+            "angular velocity at sensor value 1 (velocity sensors), rad/s"
+        },
     )
     # The servo and the physics step have to be tuned together. While the torque is
     # below max_force, implicitfast integrates the servo implicitly and any kv is
@@ -78,7 +98,52 @@ class SnakeConfig:
     # servo makes each joint follow its own command: the world model A is then close to
     # diagonal and the self-coupling of C dominates, as in the paper's Figures 6 and 7
     # (kv = 50 gave strongly coupled joints and C rows dominated by other joints).
-    kv: float = field(default=200.0, metadata={"help": "velocity servo gain, N m s/rad"})
+    kv: float = field(
+        default=200.0, metadata={"help": "velocity servo gain, N m s/rad (servo='velocity' only)"}
+    )
+    sensors: str = field(
+        default="velocity",
+        metadata={
+            "help": "what each channel senses: 'velocity' (x = joint angular velocity / "
+            "max_speed, the paper's) or 'angle' (x = joint angle / joint_range, in [-1, 1])"
+        },
+    )
+    servo: str = field(
+        default="velocity",
+        metadata={
+            "help": "what a motor value sets: 'velocity' (desired angular velocity "
+            "y * max_speed, gain kv, the paper's) or 'position' (desired angle "
+            "y * joint_range, gains kp and kd)"
+        },
+    )
+    # The position servo (servo="position") is limited by max_force more than by its
+    # gains: beyond |target - q| > max_force / kp (0.033 rad, 4 % of the range) it
+    # drives at the torque limit, and lifting an end segment by half the range (0.39
+    # rad, I = 0.53 kg m^2 with armature) takes about 95 ms even bang-bang. kp = 3000
+    # and kd = 100 come close to that. Measured lying on the floor, gravity on, 2 ms
+    # implicitfast steps (10-90 % rise / overshoot / time to stay within 5 %): a
+    # half-range step of the end pitch joint 90 ms / 0 % / 136 ms (down: 72 ms / 0.2 %),
+    # of a yaw joint 82 ms / 0.3 % / 124 ms; a full-range step 108 ms / 0.1 %; every
+    # joint at once to y = 0.5: within 5 % after 0.25 s, at most 3 % overshoot, 0.7 %
+    # off after 1 s; in the air a tenth of the range rises in 64 ms. Gravity sags a
+    # joint by torque / kp: 0.014 rad (1.7 % of the range) at the middle pitch joint
+    # holding up three segments (kp = 1000: 0.04 rad). kd = 100 damps an end joint a
+    # little beyond critically (kd / (2 sqrt(kp I)) = 1.2) and the middle joints, which
+    # swing three segments (I up to ~9 kg m^2), at about 0.3 plus floor friction
+    # (kd = 50: up to 110 % overshoot when all joints step at once; kp = 5000, kd = 150:
+    # 5 % faster, 11 %). As with kv, kd is implicit below the torque limit and explicit
+    # at it, where kd * dt < 2 I keeps it from chattering: kd * dt / I = 0.8 at the
+    # smallest I, 0.25 kg m^2 (kd = 250, ratio 2: the torque flipped sign from one
+    # step to the next 3-6 times as often under random commands). kp is explicit:
+    # kp * dt^2 / I = 0.05.
+    kp: float = field(
+        default=3000.0,
+        metadata={"help": "position servo gain, N m/rad (servo='position' only)"},
+    )
+    kd: float = field(
+        default=100.0,
+        metadata={"help": "position servo damping, N m s/rad (servo='position' only)"},
+    )
     # 100 N m lifts half the snake held out straight (3 kg at 1.5 m: 44 N m) with margin:
     # the snake can sit up and, with momentum, jump; 60 N m rarely lifted it clear.
     max_force: float = field(default=100.0, metadata={"help": "servo torque limit, N m"})
@@ -123,13 +188,17 @@ class SnakeConfig:
             )
         if self.dof not in (1, 2):
             raise ConfigError(f"dof must be 1 or 2, got {self.dof}")
+        if self.sensors not in _SENSORS_CHOICES:
+            raise ConfigError(f"sensors must be one of {_SENSORS_CHOICES}, got {self.sensors!r}")
+        if self.servo not in _SERVO_CHOICES:
+            raise ConfigError(f"servo must be one of {_SERVO_CHOICES}, got {self.servo!r}")
         if not 0 < self.joint_range <= math.pi:
             raise ConfigError(f"joint_range must be in (0, pi] rad, got {self.joint_range}")
-        for name in ("segment_mass", "max_speed", "kv", "max_force"):
+        for name in ("segment_mass", "max_speed", "kv", "kp", "max_force"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"{name} must be > 0, got {value}")
-        for name in ("joint_damping", "joint_armature", "friction", "start_gap"):
+        for name in ("kd", "joint_damping", "joint_armature", "friction", "start_gap"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be >= 0, got {value}")
@@ -150,11 +219,13 @@ class SnakeConfig:
 
 
 class Snake(Robot):
-    """A chain of capsules driven by velocity servos, sensing its joint velocities.
+    """A chain of capsules driven by velocity or position servos, sensing its joint
+    velocities or angles (see the module docstring).
 
     Element names (with ``prefix="snake0"``): bodies ``snake0/seg{i}``, geoms
     ``snake0/seg{i}_geom``, the free joint ``snake0/root``, hinges ``snake0/j{k}_{axis}``,
-    actuators ``snake0/act_j{k}_{axis}`` and sensors ``snake0/vel_j{k}_{axis}``, where
+    actuators ``snake0/act_j{k}_{axis}``, ``jointvel`` sensors ``snake0/vel_j{k}_{axis}``
+    and, with ``sensors="angle"``, ``jointpos`` sensors ``snake0/pos_j{k}_{axis}``, where
     ``k`` is the joint between segments ``k`` and ``k + 1`` and ``axis`` is ``pitch``
     (horizontal, lifts) or ``yaw`` (vertical, bends in the plane).
 
@@ -168,6 +239,9 @@ class Snake(Robot):
         hinge_dof_adr: ``(n_motors,)`` dof address of each hinge, in channel order.
         sensor_slice: the ``jointvel`` sensors' entries of ``data.sensordata`` (rad/s,
             current after ``mj_forward``), set by :meth:`bind`.
+        angle_sensor_slice: the ``jointpos`` sensors' entries of ``data.sensordata`` (rad,
+            current after ``mj_forward``), set by :meth:`bind`; None unless
+            ``sensors="angle"``.
     """
 
     def __init__(self, config: SnakeConfig | None = None, *, prefix: str = "snake0") -> None:
@@ -193,6 +267,8 @@ class Snake(Robot):
         self.qvel_slice: slice | None = None
         self.hinge_dof_adr: np.ndarray | None = None
         self.sensor_slice: slice | None = None
+        self.angle_sensor_slice: slice | None = None
+        self._hinge_qpos_slice: slice | None = None
         self._hinge_dof_slice: slice | None = None
         self._ctrl_slice: slice | None = None
         self._xpos_slice: slice | None = None
@@ -202,7 +278,7 @@ class Snake(Robot):
         return f"{self.prefix}/{local}"
 
     def attach(self, spec: mujoco.MjSpec) -> None:
-        """Add the segments, hinges, servos and velocity sensors to ``spec``.
+        """Add the segments, hinges, servos and joint sensors to ``spec``.
 
         Each segment body's origin is its capsule's centre, so ``data.xpos`` of a
         segment body is the segment centre.
@@ -223,9 +299,15 @@ class Snake(Robot):
         seg_class.joint.range = [-cfg.joint_range * to_spec_angle, cfg.joint_range * to_spec_angle]
         seg_class.joint.damping = [cfg.joint_damping, 0.0, 0.0]
         seg_class.joint.armature = cfg.joint_armature
-        seg_class.actuator.set_to_velocity(kv=cfg.kv)
+        if cfg.servo == "position":
+            seg_class.actuator.set_to_position(kp=cfg.kp, kv=cfg.kd)
+            # ctrl is in rad: MjSpec's angle units apply to joint ranges, not to ctrlrange
+            target_limit = cfg.joint_range
+        else:
+            seg_class.actuator.set_to_velocity(kv=cfg.kv)
+            target_limit = cfg.max_speed
         seg_class.actuator.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
-        seg_class.actuator.ctrlrange = [-cfg.max_speed, cfg.max_speed]
+        seg_class.actuator.ctrlrange = [-target_limit, target_limit]
         seg_class.actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         seg_class.actuator.forcerange = [-cfg.max_force, cfg.max_force]
 
@@ -275,6 +357,14 @@ class Snake(Robot):
                 objtype=mujoco.mjtObj.mjOBJ_JOINT,
                 objname=self._name(local),
             )
+        if cfg.sensors == "angle":
+            for local in self.joint_names:
+                spec.add_sensor(
+                    name=self._name(f"pos_{local}"),
+                    type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+                    objtype=mujoco.mjtObj.mjOBJ_JOINT,
+                    objname=self._name(local),
+                )
 
     def bind(self, model: mujoco.MjModel) -> None:
         """Resolve names to contiguous index ranges of the compiled ``model``.
@@ -298,12 +388,18 @@ class Snake(Robot):
         sens_ids = ids(mujoco.mjtObj.mjOBJ_SENSOR, [f"vel_{n}" for n in self.joint_names])
         joint_ids = ids(mujoco.mjtObj.mjOBJ_JOINT, ["root", *self.joint_names])
         sens_adr = model.sensor_adr[sens_ids]
+        if cfg.sensors == "angle":
+            pos_ids = ids(mujoco.mjtObj.mjOBJ_SENSOR, [f"pos_{n}" for n in self.joint_names])
+            angle_slice = _as_slice(model.sensor_adr[pos_ids], "angle sensors", self.prefix)
+        else:
+            angle_slice = None
 
         self.segment_body_ids = body_ids
         self._data = None  # views of an MjData are remade for this model
         self._xpos_slice = _as_slice(body_ids, "segment bodies", self.prefix)
         self._ctrl_slice = _as_slice(act_ids, "actuators", self.prefix)
         self.sensor_slice = _as_slice(sens_adr, "sensor addresses", self.prefix)
+        self.angle_sensor_slice = angle_slice
         qpos_adr = model.jnt_qposadr[joint_ids]
         dof_adr = model.jnt_dofadr[joint_ids]
         # free joint: 7 qpos, 6 dofs; every hinge: 1 and 1
@@ -313,42 +409,56 @@ class Snake(Robot):
         self._hinge_dof_slice = _as_slice(self.hinge_dof_adr, "hinge dofs", self.prefix)
         if self.qpos_slice.stop - self.qpos_slice.start != 7 + self.n_motors:
             raise ModelError(f"snake {self.prefix!r}: qpos entries are not contiguous")
+        self._hinge_qpos_slice = slice(self.qpos_slice.start + 7, self.qpos_slice.stop)
 
     def _views(self, data: mujoco.MjData) -> None:
         # MjData arrays never move, so views made once serve every later step; property
         # access and slicing cost as much as the copy itself at this size.
         self._data = data
         self._qvel_hinges = data.qvel[self._hinge_dof_slice]
+        self._qpos_hinges = data.qpos[self._hinge_qpos_slice]
+        cfg = self.config
+        if cfg.sensors == "angle":
+            self._sensor_src, self._sensor_divisor = self._qpos_hinges, cfg.joint_range
+        else:
+            self._sensor_src, self._sensor_divisor = self._qvel_hinges, cfg.max_speed
+        self._motor_gain = cfg.joint_range if cfg.servo == "position" else cfg.max_speed
         self._ctrl = data.ctrl[self._ctrl_slice]
         self._centres = data.xpos[self._xpos_slice]  # (n_segments, 3)
         self._centres_flat = self._centres.reshape(-1)
 
     def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
-        """Write ``out: (n_sensors,)`` = joint angular velocities / max_speed.
+        """Write ``out: (n_sensors,)`` = joint angular velocities / max_speed, or with
+        ``sensors="angle"`` joint angles / joint_range.
 
-        The values are those of the ``jointvel`` sensors, but read from ``data.qvel``:
-        ``mj_step`` evaluates sensors before it integrates, so after a step
-        ``data.sensordata`` still holds the velocities of one physics step earlier,
-        which would hide the response to the last motor command from the controller.
+        The values are those of the ``jointvel`` (``jointpos``) sensors, but read from
+        ``data.qvel`` (``data.qpos``): ``mj_step`` evaluates sensors before it
+        integrates, so after a step ``data.sensordata`` still holds the state of one
+        physics step earlier, which would hide part of the response to the last motor
+        command from the controller.
         """
         if data is not self._data:
             self._views(data)
-        np.divide(self._qvel_hinges, self.config.max_speed, out=out)
+        np.divide(self._sensor_src, self._sensor_divisor, out=out)
 
     def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
-        """Set the servo targets to ``y * max_speed`` rad/s, ``y: (n_motors,)``.
+        """Set the servo targets to ``y * max_speed`` rad/s, or with ``servo="position"``
+        to ``y * joint_range`` rad, ``y: (n_motors,)``.
 
-        MuJoCo clamps the targets to +-max_speed, i.e. ``y`` to [-1, 1].
+        MuJoCo clamps the targets to +-max_speed (+-joint_range), i.e. ``y`` to [-1, 1].
         """
         if data is not self._data:
             self._views(data)
-        np.multiply(y, self.config.max_speed, out=self._ctrl)
+        np.multiply(y, self._motor_gain, out=self._ctrl)
 
     def linear_io(self, data: mujoco.MjData) -> tuple[np.ndarray, float, np.ndarray, float]:
-        """Sensors qvel / max_speed and motors y * max_speed, as views of ``data``."""
+        """(src, divisor, ctrl, gain) as views of ``data``, the same numbers as
+        :meth:`read_sensors` and :meth:`write_motors` in every mode: src the hinges'
+        ``qvel`` (divisor max_speed) or, for angle sensors, ``qpos`` (divisor
+        joint_range); gain max_speed, or joint_range for the position servo."""
         if data is not self._data:
             self._views(data)
-        return self._qvel_hinges, self.config.max_speed, self._ctrl, self.config.max_speed
+        return self._sensor_src, self._sensor_divisor, self._ctrl, self._motor_gain
 
     @property
     def n_raw_observables(self) -> int:
