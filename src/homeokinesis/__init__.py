@@ -26,7 +26,7 @@ from homeokinesis.controllers import (
     load_controller,
     make_controller,
 )
-from homeokinesis.controllers.batched import BatchedHomeokinetic
+from homeokinesis.controllers.batched import Batched, BatchedHomeokinetic
 from homeokinesis.errors import (
     ConfigError,
     HomeokinesisError,
@@ -37,6 +37,7 @@ from homeokinesis.errors import (
 __version__ = "0.1.0"
 
 __all__ = [
+    "Batched",
     "BatchedHomeokinetic",
     "ConfigError",
     "Controller",

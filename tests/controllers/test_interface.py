@@ -161,3 +161,38 @@ def test_load_controller_rejects_garbage(tmp_path):
     p.write_bytes(b"not a controller")
     with pytest.raises(HomeokinesisError, match="not a controller file"):
         load_controller(p)
+
+
+@pytest.mark.parametrize("rule", ALL)
+def test_a_batch_steps_like_its_members_alone(rule):
+    from homeokinesis import Batched
+
+    B, n = 4, 3
+    batch = Batched(rule, B, n, n, seed=7)
+    singles = [batch.member(r) for r in range(B)]
+    rng = np.random.default_rng(0)
+    for _ in range(120):
+        X = rng.uniform(-1, 1, (B, n))
+        Y = batch.step(X)
+        for r, c in enumerate(singles):
+            assert np.array_equal(Y[r], c.step(X[r]))
+    for name, v in batch.params().items():
+        for r, c in enumerate(singles):
+            assert np.array_equal(v[r], c.params()[name]), name
+    X[2, 1] = np.nan
+    before = batch.params()["C"].copy()
+    with pytest.raises(SensorError, match="row 2"):
+        batch.step(X)
+    assert np.array_equal(before, batch.params()["C"])
+
+
+@pytest.mark.parametrize("rule", ALL)
+def test_a_threaded_batch_gives_the_same_bits(rule):
+    from homeokinesis import Batched
+
+    a = Batched(rule, 8, 3, 3, seed=1)
+    b = Batched(rule, 8, 3, 3, seed=1, threads=2)
+    rng = np.random.default_rng(3)
+    for _ in range(60):
+        X = rng.uniform(-1, 1, (8, 3))
+        assert np.array_equal(a.step(X), b.step(X))
