@@ -32,29 +32,32 @@ class Rule:
 
 
 def _entries() -> list[Rule]:
+    # one entry per rule, imported here only (the rule packages do not import this)
+    from homeokinesis.controllers import dep, sox
     from homeokinesis.controllers.homeokinetic import Homeokinetic, HomeokineticConfig
 
-    rules = [
+    return [
         Rule(
             "homeokinetic",
             Homeokinetic,
             HomeokineticConfig,
             "the paper's rule (Der, Hesse, Martius 2006), exact gradient",
         ),
-    ]
-    from homeokinesis.controllers.sox import Sox, SoxConfig
-    from homeokinesis.controllers.sox import adapter as sox_adapter
-
-    rules.append(
         Rule(
             "sox",
-            Sox,
-            SoxConfig,
+            sox.Sox,
+            sox.SoxConfig,
             "Sox of The Playful Machine (Der & Martius), as LpzRobots: extended model, act first",
-            lpzrobots={"Sox": sox_adapter},
-        )
-    )
-    return rules
+            lpzrobots=sox.LPZROBOTS,
+        ),
+        Rule(
+            "dep",
+            dep.DEP,
+            dep.DEPConfig,
+            "DEP (Der & Martius 2015): C from sensor velocities; LpzRobots' or DEP-RL's variant",
+            lpzrobots=dep.LPZROBOTS,
+        ),
+    ]
 
 
 RULES: dict[str, Rule] = {r.name: r for r in _entries()}

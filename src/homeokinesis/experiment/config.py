@@ -291,16 +291,17 @@ SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
 }
 
 
-# Each robot's settings of each rule other than the scenario's own (the paper rule's are
-# in the scenario functions above), chosen and measured as the README says.
+# Each robot's settings for each rule other than the scenario's own (the paper rule's
+# are in the scenario functions above), as dotted paths of the run's settings; chosen
+# and measured as the README says.
 RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {}
 
 
 def scenario(name: str, *, rule: str | None = None) -> RunConfig:
     """The default config of a named scenario, with the learning rule ``rule`` if given.
 
-    A rule other than the scenario's own gets that robot's settings for it
-    (:data:`RULE_DEFAULTS`), or the rule's defaults.
+    A rule other than the scenario's own gets that rule's defaults, then the robot's
+    settings for it (:data:`RULE_DEFAULTS`).
 
     Raises:
         ConfigError: unknown scenario or rule, listing the valid ones.
@@ -309,8 +310,9 @@ def scenario(name: str, *, rule: str | None = None) -> RunConfig:
         raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
     cfg = SCENARIOS[name][0]()
     if rule is not None and rule != cfg.controller.rule:
-        settings = RULE_DEFAULTS.get((cfg.robot, rule), {})
-        cfg = dataclasses.replace(cfg, controller=rule_config(rule, **settings))
+        cfg = dataclasses.replace(cfg, controller=rule_config(rule))
+        for path, value in RULE_DEFAULTS.get((cfg.robot, rule), {}).items():
+            cfg = replace_path(cfg, path, value)
     return cfg
 
 
