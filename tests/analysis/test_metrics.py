@@ -182,3 +182,34 @@ def test_agent_without_controller_params_or_meta_sizes(tmp_path):
     assert (m["n_sensors"], m["n_motors"]) == (1, 1)  # counted from the columns
     assert m["param_abs_max"] == {"C": None, "A": None}
     assert m["E_median"] is None and m["flip_fraction"] == 0.0
+
+
+def test_joint_speed_of_angle_sensors_is_their_difference_scaled():
+    # x = q / range sampled every dt: speed / top speed = |dx| range / (dt top)
+    t = np.arange(200) * 0.01
+    q = 0.5 * np.sin(3.0 * t)  # rad, speed 1.5 cos(3t) rad/s
+    rng = 0.8
+    x = (q / rng)[:, None]
+    speed = M.joint_speed(x, rng / (0.01 * 6.0))
+    assert speed[0, 0] == 0.0
+    expected = np.abs(1.5 * np.cos(3.0 * t[1:] - 0.015)) / 6.0  # the mid-step speed
+    assert np.max(np.abs(speed[1:, 0] - expected)) < 1e-4
+    assert M.joint_speed(x, None) is x  # velocity sensors are that already
+
+
+def test_the_onset_of_an_angle_sensing_snake_uses_its_joint_speed(tmp_path):
+    import dataclasses
+
+    from homeokinesis.config import replace_path
+    from homeokinesis.experiment import rundir
+    from homeokinesis.experiment.config import scenario
+
+    cfg = replace_path(scenario("snake"), "snake.sensors", "angle")
+    cfg = dataclasses.replace(cfg, steps=1500, chunk_steps=500, checkpoint_every=1500)
+    sim = rundir.create(cfg, tmp_path / "r")
+    sim.run(cfg.steps)
+    m = compute_metrics(tmp_path / "r")
+    sig = M.read_stream(tmp_path / "r", "signals")
+    x = np.column_stack([sig[f"snake0/x{i}"] for i in range(5)])
+    scale = cfg.snake.joint_range / (cfg.control_interval * cfg.snake.max_speed)
+    assert m["motion_onset_step"] == motion_onset_step(sig["step"], M.joint_speed(x, scale))

@@ -294,7 +294,38 @@ SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
 # Each robot's settings for each rule other than the scenario's own (the paper rule's
 # are in the scenario functions above), as dotted paths of the run's settings; chosen
 # and measured as the README says.
-RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {}
+RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
+    # Sox on the snake: LpzRobots' defaults (C = I from the start) bring it alive at once.
+    # Sox on the stamper: with LpzRobots' defaults both motors saturate (65-86 % of the
+    # steps, seeds 0-1) and it never rocks: the extended model's S learns the slow IR
+    # signals' persistence (x' ~ S x), L = A g' C + S is then S's and C grows unchecked
+    # with h (|C| ~ 3, h ~ -6). Without the extended model, C starting at 0.1 I and
+    # updates clipped to 0.005 (the paper rule's 0.01 saturated a motor in 4 of 5 seeds)
+    # it rocks near the eigenfrequency (README table).
+    ("stamper", "sox"): {
+        "controller.extended_model": False,
+        "controller.init_feedback_strength": 0.1,
+        "controller.clip_controller": 0.005,
+    },
+    # DEP learns from sensor velocities and wants position-like sensors and position
+    # servos (Der & Martius 2015): x = joint angle / range, y = target angle / range.
+    # Measured (seeds 0-1, 50 000-100 000 steps; README): with LpzRobots' timedist 1 the
+    # white sensor noise, whose step-to-step differences are anti-correlated, drove the
+    # diagonal of C negative (-0.92..-0.97) and the motors into a period-2 flip (43-54 %
+    # of the steps); at timedist 2 the noise's differences are uncorrelated. Noise 0.1
+    # (the paper rule's) and 0.02 left it flipping with a normalised C of noise in 4 of
+    # 6 runs; 0.05 brings both seeds alive. kp 1000, kd 50: with the position servo's
+    # 3000 and 100, DEP's abrupt full-range targets threw the snake into the air
+    # (1 km, MuJoCo's BADQACC) in one of two seeds.
+    ("snake", "dep"): {
+        "snake.sensors": "angle",
+        "snake.servo": "position",
+        "snake.kp": 1000.0,
+        "snake.kd": 50.0,
+        "controller.timedist": 2.0,
+        "wiring.sensor_noise.strength": 0.05,
+    },
+}
 
 
 def scenario(name: str, *, rule: str | None = None) -> RunConfig:
