@@ -6,8 +6,8 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from homeokinesis.experiment import rundir
 from homeokinesis.controllers import RULES
+from homeokinesis.experiment import rundir
 from homeokinesis.experiment.config import build_config, scenario
 from homeokinesis.experiment.video import render_video
 
