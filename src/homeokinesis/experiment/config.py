@@ -309,14 +309,14 @@ RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
     },
     # DEP learns from sensor velocities and wants position-like sensors and position
     # servos (Der & Martius 2015): x = joint angle / range, y = target angle / range.
-    # Measured (seeds 0-1, 50 000-100 000 steps; README): with LpzRobots' timedist 1 the
-    # white sensor noise, whose step-to-step differences are anti-correlated, drove the
-    # diagonal of C negative (-0.92..-0.97) and the motors into a period-2 flip (43-54 %
-    # of the steps); at timedist 2 the noise's differences are uncorrelated. Noise 0.1
-    # (the paper rule's) and 0.02 left it flipping with a normalised C of noise in 4 of
-    # 6 runs; 0.05 brings both seeds alive. kp 1000, kd 50: with the position servo's
-    # 3000 and 100, DEP's abrupt full-range targets threw the snake into the air
-    # (1 km, MuJoCo's BADQACC) in one of two seeds.
+    # Measured (README): with LpzRobots' timedist 1 the white sensor noise, whose
+    # step-to-step differences are anti-correlated, drove the diagonal of C negative
+    # (-0.92..-0.97) and the motors into a period-2 flip (43-54 % of the steps); at
+    # timedist 2 those differences are uncorrelated and the snake comes alive. Sensor
+    # noise 0.05: with 0.1 one seed of five was thrown into the air by its own whipping
+    # (55 km, MuJoCo's BADQACC) within 200 000 steps; with 0.05 none; 0.02 left one of
+    # two seeds flipping. kp 1000, kd 50: with the position servo's 3000 and 100 it flung
+    # itself higher (segments 3.9-7.5 m up, seeds 0-4) and with noise 0.1 was thrown off.
     ("snake", "dep"): {
         "snake.sensors": "angle",
         "snake.servo": "position",
