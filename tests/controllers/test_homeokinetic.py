@@ -11,6 +11,7 @@ from homeokinesis import (
     SensorError,
     load_controller,
 )
+from homeokinesis.controllers import kernel as K
 from homeokinesis.controllers.rule import learning_update
 
 
@@ -23,10 +24,10 @@ class Reference:
         self.C, self.h, self.A, self.b = (a.copy() for a in (ctrl.C, ctrl.h, ctrl.A, ctrl.b))
         self.xraw, self.xin, self.ysent = [], [], []
 
-    def step(self, x):
+    def learn(self, x):
         cfg = self.cfg
         d = cfg.s4delay
-        if len(self.xin) >= d:
+        if len(self.xin) >= max(d, cfg.learn_after):
             xd, yd = self.xin[-d], self.ysent[-d]
             out = learning_update(
                 self.C[None],
@@ -38,7 +39,9 @@ class Reference:
                 x[None],
                 eps_c=cfg.eps_c,
                 eps_a=cfg.eps_a,
+                solve=cfg.solve,
                 regularization=cfg.regularization,
+                singular_rcond=cfg.singular_rcond,
                 clip_c=cfg.clip_c,
                 clip_h=cfg.clip_h,
                 clip_a=cfg.clip_a,
@@ -48,9 +51,16 @@ class Reference:
                 model_bias=cfg.model_bias,
             )
             self.C, self.h, self.A, self.b = (a[0] for a in out)
+
+    def step(self, x):
+        cfg = self.cfg
+        if cfg.order == "learn-act":
+            self.learn(x)
         self.xraw.append(x.copy())
         xbar = np.mean(self.xraw[-cfg.s4avg :], axis=0)
         y = np.tanh(self.C @ xbar + self.h)
+        if cfg.order == "act-learn":  # act with the parameters before this step's update
+            self.learn(x)
         self.xin.append(xbar)
         self.ysent.append(y)
         return y
@@ -67,8 +77,19 @@ def _plant(n, seed):
     [
         {},
         {"s4delay": 2, "s4avg": 3},
-        {"model_bias": True, "error_scaling": "log", "damping": 1e-3, "regularization": 1e-3},
+        # was {"regularization": 1e-3} with Tikhonov the default; now it needs solve=tikhonov
+        {
+            "model_bias": True,
+            "error_scaling": "log",
+            "damping": 1e-3,
+            "solve": "tikhonov",
+            "regularization": 1e-3,
+        },
         {"error_scaling": "root", "init": "diagonal", "eps_c": 0.3},
+        {"solve": "tikhonov"},  # the former default
+        {"singular_rcond": 0.5},  # the regularised fallback in many steps
+        {"order": "act-learn", "learn_after": 10},
+        {"order": "act-learn", "s4delay": 3, "s4avg": 2, "learn_after": 5},
     ],
 )
 @pytest.mark.parametrize("n,m", [(5, 5), (4, 2), (2, 4)])
@@ -171,6 +192,11 @@ def test_skip_nonfinite_holds_motors_and_counts():
         ({"epsilon": 0.1}, "valid keys"),
         ({"regularization": 0.0}, "regularization"),
         ({"s4avg": 1.5}, "s4avg"),
+        ({"solve": "lu"}, "solve"),
+        ({"singular_rcond": 0.0}, "singular_rcond"),
+        ({"singular_rcond": 1.0}, "singular_rcond"),
+        ({"order": "act"}, "order"),
+        ({"learn_after": -1}, "learn_after"),
     ],
 )
 def test_invalid_settings_raise_naming_them(kw, needle):
@@ -274,6 +300,8 @@ def test_set_param_changes_learning_and_validates():
         c.set_param("eps_c", -1.0)
     with pytest.raises(ConfigError, match="s4delay"):
         c.set_param("s4delay", 3)
+    with pytest.raises(ConfigError, match="order"):
+        c.set_param("order", "act-learn")
 
 
 def test_motor_values_sent_enter_the_model_error():
@@ -330,3 +358,106 @@ def test_diagonal_init_takes_per_channel_model_gains():
         Homeokinetic(3, 3, init_a_gains=(1.0, 1.0))
     with pytest.raises(ConfigError, match="init_a_gains"):
         Homeokinetic(2, 2, init_a_gains=(1.0, float("nan")))
+
+
+def _update_flag(c):
+    return c._buf[c._layout["stats"][0] + K.S_UPDATE_OK]
+
+
+def test_default_solve_is_exact_and_tikhonov_is_the_former_rule():
+    assert Homeokinetic(3, 3).config.solve == "exact"
+    rng = np.random.default_rng(3)
+    exact, old = Homeokinetic(4, 4, seed=1), Homeokinetic(4, 4, seed=1, solve="tikhonov")
+    x = np.zeros(4)
+    for _ in range(200):
+        y = exact.step(x)
+        old.step(x)
+        x = 0.9 * y + 0.05 * rng.uniform(-1, 1, 4)
+    assert not np.array_equal(exact.C, old.C)  # a fixed lambda = 1e-6 is not negligible
+    assert exact.rejected_updates == 0 and _update_flag(exact) == K.UPDATE_APPLIED
+
+
+@pytest.mark.parametrize("n,m", [(4, 4), (6, 3), (3, 5)])
+def test_singular_L_updates_stay_finite_regularised(n, m):
+    """A rank-deficient C: solve=exact regularises (flag UPDATE_REGULARIZED), as the
+    reference does, and nothing becomes NaN."""
+    rng = np.random.default_rng(5)
+    U, s, Vt = np.linalg.svd(0.5 * np.eye(m, n) + 0.1 * rng.normal(size=(m, n)))
+    s[-1] = 0.0  # rank min(n, m) - 1, so L too
+    C = (U[:, : len(s)] * s) @ Vt[: len(s)]
+    c = Homeokinetic(n, m, init="explicit", C=C, A=np.eye(n, m), seed=None)
+    ref = Reference(c)
+    x = 0.1 * rng.normal(size=n)
+    flags = []
+    for _ in range(20):
+        y = c.step(x)
+        # looser than elsewhere: the rounding of the zero singular value (different in
+        # the two) enters the regularised gradient scaled by 1 / lambda, and for n > m the
+        # part of xi outside range(L) enters two terms as r / lambda that cancel
+        np.testing.assert_allclose(y, ref.step(x), rtol=0, atol=1e-6)
+        for name in "ChA":
+            got = getattr(c, name)
+            np.testing.assert_allclose(got, getattr(ref, name), rtol=0, atol=1e-6)
+            setattr(ref, name, got.copy())
+        ref.ysent[-1] = y.copy()
+        flags.append(_update_flag(c))
+        x = 0.1 * rng.normal(size=n)
+    assert flags[1] == K.UPDATE_REGULARIZED  # the first update, at the second step
+    assert c.rejected_updates == 0
+    assert all(np.isfinite(getattr(c, name)).all() for name in "ChAb")
+
+
+def test_zero_L_learns_the_model_and_leaves_C():
+    """C = 0: L = 0, whose pseudo-inverse is 0: v = 0, E = 0, no C, h change; A learns."""
+    h = np.array([0.5, -0.3, 0.2])  # y = tanh(h) != 0, so the model has something to learn
+    c = Homeokinetic(3, 3, init="explicit", C=np.zeros((3, 3)), h=h, A=np.eye(3), seed=None)
+    x = np.array([0.2, -0.1, 0.3])
+    for _ in range(3):
+        c.step(x)
+        assert c.rejected_updates == 0
+        assert np.array_equal(c.C, np.zeros((3, 3))) and np.array_equal(c.h, h)
+    assert c.stats()["E"] == 0.0 and c.stats()["v_norm"] == 0.0
+    assert _update_flag(c) == K.UPDATE_APPLIED  # exact: the pseudo-inverse of 0 is 0
+    assert not np.array_equal(c.A, np.eye(3))
+
+
+def test_act_learn_acts_with_the_parameters_before_the_update():
+    kw = {"init": "identity", "eps_c": 0.3, "eps_a": 0.3}
+    a = Homeokinetic(3, 3, order="act-learn", **kw)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x = 0.2 * rng.normal(size=3)
+        C, h = a.C.copy(), a.h.copy()
+        y = a.step(x)
+        np.testing.assert_allclose(y, np.tanh(C @ x + h), rtol=0, atol=1e-15)  # the old C, h
+        assert a.t < 2 or not np.array_equal(a.C, C)  # then it learned
+
+
+def test_learn_after_holds_learning_back():
+    c = Homeokinetic(2, 2, init="identity", learn_after=10, order="act-learn")
+    rng = np.random.default_rng(1)
+    for t in range(12):
+        before = c.C.copy()
+        c.step(0.1 * rng.normal(size=2))
+        changed = not np.array_equal(c.C, before)
+        assert changed == (t >= 10), t
+
+
+def test_a_file_saved_before_the_new_settings_loads_with_their_defaults(tmp_path):
+    """The state layout is unchanged (par is not stored), so a file written before
+    solve / singular_rcond / order / learn_after existed loads, with the defaults."""
+    import json
+
+    a = Homeokinetic(3, 3, seed=2)
+    _drive(a, 30)
+    a.save(tmp_path / "new.npz")
+    with np.load(tmp_path / "new.npz") as f:
+        buf, ist, meta = f["buf"], f["ist"], json.loads(str(f["meta"]))
+    for key in ("solve", "singular_rcond", "order", "learn_after"):
+        del meta["config"][key]
+    with open(tmp_path / "old.npz", "wb") as fh:
+        np.savez(fh, buf=buf, ist=ist, meta=np.array(json.dumps(meta)))
+    b = load_controller(tmp_path / "old.npz")
+    assert b.config == a.config
+    x = np.array([0.1, -0.2, 0.05])
+    assert np.array_equal(a.step(x), b.step(x))

@@ -519,7 +519,7 @@ def test_linear_io_agrees_with_read_sensors_and_write_motors(kwargs: dict) -> No
         snake.write_motors(data, y)
         ctrl_ref[:] = data.ctrl
         data.ctrl[:] = 0.0
-        for k in range(snake.n_motors):  # as kernel.wired_step does it
+        for k in range(snake.n_motors):  # as the fused step (controllers.fused) does it
             dst[k] = y[k] * gain
         np.testing.assert_array_equal(data.ctrl, ctrl_ref)
         mujoco.mj_step(model, data, nstep=5)

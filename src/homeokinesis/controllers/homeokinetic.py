@@ -6,6 +6,11 @@ the pure rule in :mod:`.rule`. Per step, with the sensor vector x_t:
 1. learn from the delayed pair (x_{t-d}, y_{t-d}) and x_t (d = s4delay):
    xi = x_t - A y_{t-d} - b;  C, h descend E (eq. 9);  A, b follow the delta rule;
 2. control: xbar_t = mean of the last s4avg sensor vectors, y_t = tanh(C xbar_t + h).
+
+``order="act-learn"`` swaps the two (y_t from the parameters before this step's update,
+as LpzRobots' controllers do); ``learn_after`` holds learning back for the first steps.
+``solve`` picks how v solves L v = xi (see :mod:`.rule`): the exact pseudo-inverse by
+default, or the former fixed-lambda Tikhonov solve.
 """
 
 from __future__ import annotations
@@ -18,11 +23,18 @@ import numpy as np
 from homeokinesis.config import param, validate
 from homeokinesis.controllers import kernel as K
 from homeokinesis.controllers.base import KernelController
-from homeokinesis.controllers.rule import DEFAULT_REGULARIZATION, energy_batched, terms
+from homeokinesis.controllers.rule import (
+    DEFAULT_REGULARIZATION,
+    DEFAULT_SINGULAR_RCOND,
+    SOLVES,
+    energy_batched,
+    terms,
+)
 from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
 
 INIT_MODES = ("small-random", "diagonal", "identity", "explicit")
 ERROR_SCALINGS = ("none", "log", "root")
+ORDERS = ("learn-act", "act-learn")
 
 
 @dataclass(frozen=True)
@@ -33,10 +45,24 @@ class HomeokineticConfig:
     eps_c: float = param(0.1, "learning rate of the controller C, h (eq. 9)", ge=0.0)
     eps_a: float = param(0.1, "learning rate of the world model A, b (delta rule)", ge=0.0)
     model_bias: bool = param(False, "learn a model bias b in x' = A y + b (off in the paper)")
+    solve: str = param(
+        "exact",
+        "how v solves L v = xi: exact (the pseudo-inverse L^+ xi, regularised only where L "
+        "is singular) or tikhonov (L^T (L L^T + regularization I)^-1 xi, the former default)",
+        choices=SOLVES,
+    )
     regularization: float = param(
         DEFAULT_REGULARIZATION,
-        "lambda of the regularised pseudo-inverse (L L^T + lambda I)",
+        "lambda of the regularised solve (L L^T + lambda I): solve=tikhonov, lambda itself; "
+        "solve=exact, only where L is singular, lambda = regularization |L|_F^2",
         gt=0.0,
+    )
+    singular_rcond: float = param(
+        DEFAULT_SINGULAR_RCOND,
+        "solve=exact: L is singular (v then regularised) when its smallest pivot is <= "
+        "singular_rcond times its largest",
+        gt=0.0,
+        lt=1.0,
     )
     clip_c: float = param(0.1, "each element of a C update is clipped to +-clip_c", gt=0.0)
     clip_h: float = param(0.1, "each element of an h update is clipped to +-clip_h", gt=0.0)
@@ -50,6 +76,15 @@ class HomeokineticConfig:
     damping: float = param(0.0, "decay of C per step: dC -= damping * C", ge=0.0)
     s4delay: int = param(1, "the update pairs x_t with x, y of d steps before", ge=1)
     s4avg: int = param(1, "the controller sees the mean of the last s4avg sensor vectors", ge=1)
+    order: str = param(
+        "learn-act",
+        "per step: learn-act (learn from x_t, then act with the new parameters) or "
+        "act-learn (act with the old parameters, then learn; LpzRobots' order)",
+        choices=ORDERS,
+    )
+    learn_after: int = param(
+        0, "learning starts at step index learn_after (0: as soon as s4delay allows)", ge=0
+    )
     init: str = param(
         "small-random",
         "initial C, A: small-random (Sec. 3), diagonal (Sec. 4), identity, explicit",
@@ -111,6 +146,7 @@ class Homeokinetic(KernelController):
         {
             "s4delay",
             "s4avg",
+            "order",
             "model_bias",
             "init",
             "init_c_scale",
@@ -299,7 +335,7 @@ class Homeokinetic(KernelController):
             xin[None],
             np.zeros((1, self.n_motors)),
             np.zeros((1, self.n_sensors)),
-            regularization=self.config.regularization,
+            solve="tikhonov",  # only L is used: the solve does not matter
         )
         return t.L[0]
 
@@ -320,7 +356,9 @@ class Homeokinetic(KernelController):
                 yd[None],
                 np.asarray(x_next, dtype=np.float64)[None],
                 b,
+                solve=self.config.solve,
                 regularization=self.config.regularization,
+                singular_rcond=self.config.singular_rcond,
             )[0]
         )
 
@@ -342,4 +380,8 @@ def _params(cfg: HomeokineticConfig) -> np.ndarray:
     par[K.P_SCALING] = K.SCALING_CODES[cfg.error_scaling]
     par[K.P_OFFSET] = cfg.error_offset
     par[K.P_DAMPING] = cfg.damping
+    par[K.P_SOLVE] = K.SOLVE_CODES[cfg.solve]
+    par[K.P_RCOND] = cfg.singular_rcond
+    par[K.P_ORDER] = K.ORDER_CODES[cfg.order]
+    par[K.P_LEARN_AFTER] = cfg.learn_after
     return par

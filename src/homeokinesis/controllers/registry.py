@@ -33,7 +33,7 @@ class Rule:
 
 def _entries() -> list[Rule]:
     # one entry per rule, imported here only (the rule packages do not import this)
-    from homeokinesis.controllers import dep, sox
+    from homeokinesis.controllers import dep, lpz_invertnchannel, sox
     from homeokinesis.controllers.homeokinetic import Homeokinetic, HomeokineticConfig
 
     return [
@@ -42,6 +42,7 @@ def _entries() -> list[Rule]:
             Homeokinetic,
             HomeokineticConfig,
             "the paper's rule (Der, Hesse, Martius 2006), exact gradient",
+            lpzrobots=lpz_invertnchannel.LPZROBOTS,
         ),
         Rule(
             "sox",
