@@ -306,6 +306,9 @@ class Simulation:
             for sig_num in (signal.SIGINT, signal.SIGTERM):
                 handlers[sig_num] = signal.signal(sig_num, request_stop)
         io = [self._agent_step(a, learn) for a in agents]
+        # what each logged row copies, looked up once (MuJoCo's arrays are live views)
+        logged = [(a.stats, a.ctrl_stats, a.robot.observe_raw, a.obs) for a in agents]
+        qpos = data.qpos
         step = self.step
         try:
             while step < until and not stop[0]:
@@ -318,12 +321,12 @@ class Simulation:
                     mj_kinematics(model, data)  # observables of the state at step t
                     row[0] = step
                     row[1] = data.time
-                    for a in agents:
-                        a.stats[:] = a.ctrl_stats
-                        a.robot.observe_raw(data, a.obs)
+                    for stats, ctrl_stats, observe_raw, obs in logged:
+                        stats[:] = ctrl_stats
+                        observe_raw(data, obs)
                     if count_contacts:
                         self._count_contacts()
-                    qpos_row[:] = data.qpos
+                    qpos_row[:] = qpos
                     sig.buffer[sig.rows] = row
                     sig.rows += 1
                 if par is not None and step % param_every == 0:
