@@ -19,12 +19,20 @@ def _check(paths, run_dir, names):
 
 def test_snake_run_gets_all_figures(snake_run):
     paths = make_plots(snake_run)
-    _check(paths, snake_run, ["figure6.png", "figure7.png", "figure8.png", "sensors_motors.png"])
+    _check(
+        paths,
+        snake_run,
+        ["figure6.png", "figure7.png", "figure8.png", "parameters.png", "sensors_motors.png"],
+    )
 
 
 def test_several_agents_and_an_unknown_first_robot(multi_run):
     paths = make_plots(multi_run)
-    _check(paths, multi_run, ["figure6.png", "figure7.png", "figure8.png", "sensors_motors.png"])
+    _check(
+        paths,
+        multi_run,
+        ["figure6.png", "figure7.png", "figure8.png", "parameters.png", "sensors_motors.png"],
+    )
     # an unknown robot first, without params: only what its data allow
     meta_path = multi_run / "meta.json"
     meta = json.loads(meta_path.read_text())

@@ -354,9 +354,9 @@ def compute_metrics(run_dir: str | Path) -> dict:
         "thresholds": THRESHOLDS,
         "agents": {},
     }
-    speed_scale = _speed_scale(run_dir, log_every)
+    scale = speed_scale(run_dir, log_every)
     for a in agents:
-        res = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every, speed_scale)
+        res = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every, scale)
         if a.get("robot") == "stamper":
             res.update(stamper_metrics(a, sig, par, meta, log_every))
             out["thresholds"] = {**THRESHOLDS, **STAMPER_THRESHOLDS}
@@ -403,22 +403,22 @@ def agent_shape(agent: dict, names: list[str]) -> tuple[int, int]:
     return (int(ns) if ns is not None else count("x"), int(nm) if nm is not None else count("y"))
 
 
-def joint_speed(x: np.ndarray, speed_scale: float | None) -> np.ndarray:
+def joint_speed(x: np.ndarray, scale: float | None) -> np.ndarray:
     """Joint speed / top speed, (T, n), from the sensors x: (T, n).
 
-    Velocity sensors (``speed_scale`` None) are that already. Angle sensors x = q /
-    range give it from consecutive rows: |x_t - x_{t-1}| * speed_scale, with
-    speed_scale = range / (control interval * top speed); the first row is 0.
+    Velocity sensors (``scale`` None) are that already. Angle sensors x = q / range give
+    it from consecutive rows: |x_t - x_{t-1}| * scale, with scale = range / (control
+    interval * top speed) (see :func:`speed_scale`); the first row is 0.
     """
-    if speed_scale is None:
+    if scale is None:
         return x
     out = np.zeros_like(x)
-    out[1:] = np.abs(np.diff(x, axis=0)) * speed_scale
+    out[1:] = np.abs(np.diff(x, axis=0)) * scale
     return out
 
 
-def _speed_scale(run_dir: str | Path, log_every: int) -> float | None:
-    """speed_scale of :func:`joint_speed` for a snake with angle sensors, else None."""
+def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
+    """The ``scale`` of :func:`joint_speed` for a snake with angle sensors, else None."""
     path = Path(run_dir) / "config.toml"
     if not path.exists():
         return None
@@ -435,7 +435,7 @@ def _speed_scale(run_dir: str | Path, log_every: int) -> float | None:
     return snake["joint_range"] / (cfg["control_interval"] * snake["max_speed"])
 
 
-def _agent_metrics(agent, shape, sig, par, log_every, speed_scale=None) -> dict:
+def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
     p, (ns, nm) = agent["prefix"], shape
     steps = sig["step"]
     x, y = agent_vectors(sig, p, "x", ns), agent_vectors(sig, p, "y", nm)
@@ -473,7 +473,7 @@ def _agent_metrics(agent, shape, sig, par, log_every, speed_scale=None) -> dict:
 
     if not all(f"{p}/{o}" in sig for o in SNAKE_OBSERVABLES):
         return res
-    onset = motion_onset_step(steps, joint_speed(x, speed_scale), log_every)
+    onset = motion_onset_step(steps, joint_speed(x, scale), log_every)
     res["motion_onset_step"] = onset
     if C is not None and A is not None:
         ps = par["step"]

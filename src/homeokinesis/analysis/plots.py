@@ -7,6 +7,7 @@ making plots never touches pyplot's global state or needs a display.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import matplotlib as mpl
@@ -26,7 +27,9 @@ from homeokinesis.analysis.metrics import (
     JUMP_THRESHOLD,
     SNAKE_OBSERVABLES,
     agent_shape,
+    joint_speed,
     motion_onset_step,
+    speed_scale,
 )
 
 #: Figure 6 spans the first FIG6_STEPS steps, or onset + FIG6_AFTER_ONSET if that is later,
@@ -86,9 +89,12 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     steps = sig["step"]
     x, y = agent_vectors(sig, p, "x", ns), agent_vectors(sig, p, "y", nm)
     snake = all(c in sig for c in alt)
-    onset = motion_onset_step(steps, x, log_every) if snake else None
+    speed = joint_speed(x, speed_scale(run_dir, log_every)) if snake else None
+    onset = motion_onset_step(steps, speed, log_every) if snake else None
 
     written = [_sensors_motors(out_dir, p, steps, x, y)]
+    if has_stream(run_dir, "params"):
+        written.append(_parameters(out_dir, p, read_stream(run_dir, "params")))
     pcols = _param_columns(p, ns, nm)
     if has_stream(run_dir, "params") and set(pcols) <= set(stream_columns(run_dir, "params")):
         par = read_stream(run_dir, "params", pcols)
@@ -108,6 +114,34 @@ def make_plots(run_dir: str | Path) -> list[Path]:
             spar = read_stream(run_dir, "params", pcols[: nm * ns] + hcols)
         written += plot_stamper(out_dir, first, sig, spar, meta)
     return written
+
+
+_PARAM = re.compile(r"(?P<name>.+?)(?P<i>\d+)(?:_(?P<j>\d+))?")
+
+
+def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
+    """Every matrix and vector the controller logged (its params(), whatever the rule),
+    one panel each, every entry over the run."""
+    groups: dict[str, list[str]] = {}
+    for col in par:
+        if col.startswith(f"{p}/") and (m := _PARAM.fullmatch(col[len(p) + 1 :])):
+            groups.setdefault(m.group("name"), []).append(col)
+    ps = par["step"]
+    ncols = 2
+    nrows = max(1, math.ceil(len(groups) / ncols))
+    fig = _new(nrows, ncols, (12, 2.6 * nrows + 0.6), top=1 - 0.5 / (2.6 * nrows + 0.6))
+    axes = fig.axes
+    for ax, (name, cols) in zip(axes, groups.items()):
+        k = _stride(len(ps), MAX_POINTS // max(1, len(cols)) or 1)
+        for c in cols:
+            ax.plot(ps[::k], par[c][::k], lw=0.6)
+        ax.set_title(f"{name} ({len(cols)} entries)", fontsize=9)
+        ax.set_xlabel("step", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in axes[len(groups) :]:
+        ax.set_visible(False)
+    fig.suptitle(f"{p}: the controller's parameters (params())", fontsize=10)
+    return _save(fig, out_dir / "parameters.png")
 
 
 def _param_columns(p: str, ns: int, nm: int) -> list[str]:
