@@ -8,7 +8,8 @@ written out there), done in place on flat arrays with no allocation per step:
   output, the latest Jacobian L, the stats and the scratch of a learning step.
 * ``ist`` (int64) holds the dimensions, the counters, the offsets of the blocks (written
   once by :func:`write_offsets` from the layout made by ``base.make_layout``; the kernel
-  reads them from there and never recomputes them) and the LU pivots.
+  reads them from there and never recomputes them) and the row order of the latest LU
+  factorisation.
 * ``par`` (float64) holds the settings (``controller.params_vector``).
 
 Every function uses numba's numpy error model: a division by zero gives Inf/NaN (caught
@@ -21,6 +22,12 @@ inverse to rounding (relative error ~ cond(G) * 1e-16). The README's fallback of
 pseudo-inverse (add 1e-8 to the Gram diagonal and invert again when the inverse has a
 NaN/Inf) is taken when the factorisation meets a zero or non-finite pivot or entry, which
 is when an explicit inverse would have one.
+
+Speed (at n = 5 a step is ~0.8 us, so per-call costs of ~10 ns count): step_one turns its
+arrays into raw pointers and the rest works on those (see :func:`_ptr`), so no call
+counts references; a matrix product sums each entry in a register where the matrices
+are small (see :data:`SMALL`). Every sum adds the same terms in the same order as the
+plain loops would, so the results do not depend on these choices.
 """
 
 from __future__ import annotations
@@ -29,6 +36,9 @@ import math
 
 import numba as nb
 import numpy as np
+from llvmlite import ir as llvm_ir
+from numba.core import types
+from numba.extending import intrinsic
 
 from homeokinesis.controllers.base import NONFINITE_INPUT, OK, SKIPPED_INPUT, make_layout
 
@@ -38,7 +48,7 @@ BUFFER = 10
 PINV_FALLBACK = 1e-8
 """Added to the Gram diagonal when the pseudo-inverse's inverse is not finite."""
 
-# ---- ist: counters, then the offsets of the blocks in buf, then the LU pivots ------------
+# ---- ist: counters, then the offsets of the blocks in buf, then the LU row order ---------
 I_N, I_M, I_T, I_SKIPPED, I_REJECTED, I_LEARNED = range(6)
 
 BLOCKS = (
@@ -101,7 +111,7 @@ I_OFF = 6  # ist[I_OFF + i] is the offset in buf of BLOCKS[i]
     I_OG,
     I_OT,
 ) = range(I_OFF, I_OFF + len(BLOCKS))
-I_PIV = I_OFF + len(BLOCKS)  # max(n, m) pivot indices of the current LU factorisation
+I_PIV = I_OFF + len(BLOCKS)  # max(n, m): the row order of the latest LU factorisation
 
 # ---- par: settings ---------------------------------------------------------------------
 (
@@ -185,12 +195,106 @@ def offsets_match(ist: np.ndarray, lay: dict[str, tuple[int, int]]) -> bool:
     return all(int(ist[I_OFF + i]) == lay[name][0] for i, name in enumerate(BLOCKS))
 
 
-# ---- small dense linear algebra on row-major blocks of buf -------------------------------
-# The helpers take buf and the offsets of their blocks (an array argument or a view kept
-# across loops costs atomic reference counting, which at n = 5 outweighs the arithmetic).
-# Inner loops run over a row view made in the loop body (free: its reference counts are
-# pruned) with a plain range index, which LLVM vectorises; flat offset arithmetic in the
-# O(k^3) loops would keep numba's negative-index checks there and stay scalar.
+# ---- pointers into buf ---------------------------------------------------------------------
+# step_one turns its arrays into raw pointers at once and everything below works on those.
+# A numba function taking an array (even a view without reference count) increments and
+# decrements its reference count at every call, where the pass that removes such pairs
+# gives up on the larger functions: an atomic operation or a call each, which at n = 5
+# costs more than the arithmetic. Pointers have no reference count, and indexing them has
+# no negative-index check. buf and ist are the controller's own C-contiguous arrays and
+# the offsets are checked when a state is loaded (offsets_match), so every access lies
+# inside them.
+@intrinsic
+def _ptr(typingctx, base, off):
+    """The address of base[off], base a C-contiguous array or a pointer (no checks)."""
+    if not isinstance(off, types.Integer):
+        return None
+    if isinstance(base, types.Array) and base.layout == "C":
+        sig = types.CPointer(base.dtype)(base, off)
+
+        def codegen(context, builder, signature, args):
+            ary = context.make_array(signature.args[0])(context, builder, args[0])
+            return builder.gep(ary.data, [args[1]])
+
+        return sig, codegen
+    if isinstance(base, types.CPointer):
+        sig = base(base, off)
+
+        def codegen(context, builder, signature, args):
+            return builder.gep(args[0], [args[1]])
+
+        return sig, codegen
+    return None
+
+
+def _raw_typer(writable):
+    def typer(typingctx, arr):
+        if not (
+            isinstance(arr, types.Array)
+            and arr.ndim == 1
+            and arr.dtype == types.float64
+            and (arr.mutable or not writable)
+        ):
+            return None
+        sig = types.CPointer(types.uint8)(arr)
+
+        def codegen(context, builder, signature, args):
+            ary = context.make_array(signature.args[0])(context, builder, args[0])
+            return builder.bitcast(ary.data, llvm_ir.IntType(8).as_pointer())
+
+        return sig, codegen
+
+    return typer
+
+
+_raw = intrinsic(_raw_typer(False))
+_raw.__doc__ = """The data address, as bytes, of a float64 vector of any strides and alignment:
+the caller's x is read through :func:`_load` with its byte stride."""
+_raw_out = intrinsic(_raw_typer(True))
+_raw_out.__doc__ = """:func:`_raw` of a writable vector (y_out, written through :func:`_store`)."""
+
+
+@intrinsic
+def _load(typingctx, p, off):
+    """The float64 at byte offset off of p (unaligned)."""
+    if not (isinstance(p, types.CPointer) and isinstance(off, types.Integer)):
+        return None
+    sig = types.float64(p, off)
+
+    def codegen(context, builder, signature, args):
+        q = builder.gep(args[0], [args[1]])
+        q = builder.bitcast(q, llvm_ir.DoubleType().as_pointer())
+        return builder.load(q, align=1)
+
+    return sig, codegen
+
+
+@intrinsic
+def _store(typingctx, p, off, v):
+    """Store the float64 v at byte offset off of p (unaligned)."""
+    if not (isinstance(p, types.CPointer) and isinstance(off, types.Integer)):
+        return None
+    sig = types.void(p, off, types.float64)
+
+    def codegen(context, builder, signature, args):
+        q = builder.gep(args[0], [args[1]])
+        q = builder.bitcast(q, llvm_ir.DoubleType().as_pointer())
+        builder.store(args[2], q, align=1)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+# ---- small dense linear algebra on row-major blocks ----------------------------------------
+# Matrices are pointers to row-major blocks with their dimensions. Up to SMALL columns,
+# every entry of a product is summed in a register (a dot product); wider, products go by
+# row updates, which LLVM vectorises. At small sizes a vectorised row update costs more
+# than it saves: its vector loads meet the scalar stores just made (a failed store-to-load
+# forwarding each). Both forms sum the same terms in the same order (ascending, from
+# 0.0), so they give the same numbers to the bit.
+SMALL = 8
+
+
 @nb.njit(cache=True, inline="always", error_model="numpy")
 def _clip(v: float, c: float) -> float:
     if v > c:
@@ -200,505 +304,551 @@ def _clip(v: float, c: float) -> float:
     return v
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
-def _row(buf, o, i, cols):
-    """Row i of the row-major matrix at buf[o:] with ``cols`` columns, a view."""
-    s = o + i * cols
-    return buf[s : s + cols]
-
-
 @nb.njit(cache=True, error_model="numpy")
-def _all_finite(x) -> bool:
-    for i in range(x.shape[0]):
-        if not math.isfinite(x[i]):
-            return False
-    return True
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _finite(buf, o, size) -> bool:
+def _finite(p, size) -> bool:
     ok = True
-    for i in range(o, o + size):
-        if not math.isfinite(buf[i]):
+    for i in range(size):
+        if not math.isfinite(p[i]):
             ok = False
     return ok
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _lu(buf, ist, oG, k) -> bool:
-    """P G = L U in place of the k x k matrix at buf[oG:] (partial pivoting; the row
-    swaps go to ist[I_PIV:]); False if a pivot is zero or an entry is not finite, i.e.
-    when an explicit inverse would have NaN/Inf entries."""
+def _lu(G, k, perm) -> bool:
+    """P G = L U in place of the k x k matrix G by partial pivoting, the row order in
+    perm; False if a pivot is zero or an entry is not finite, i.e. when an explicit
+    inverse would have NaN/Inf entries."""
+    for i in range(k):
+        perm[i] = i
     for c in range(k):
         p = c
-        best = abs(buf[oG + c * k + c])
+        best = abs(G[c * k + c])
         for r in range(c + 1, k):
-            a = abs(buf[oG + r * k + c])
+            a = abs(G[r * k + c])
             if a > best:
                 best = a
                 p = r
-        ist[I_PIV + c] = p
         if p != c:
-            Gc = _row(buf, oG, c, k)
-            Gp = _row(buf, oG, p, k)
             for j in range(k):
-                tmp = Gc[j]
-                Gc[j] = Gp[j]
-                Gp[j] = tmp
-        pv = buf[oG + c * k + c]
+                tmp = G[c * k + j]
+                G[c * k + j] = G[p * k + j]
+                G[p * k + j] = tmp
+            t = perm[c]
+            perm[c] = perm[p]
+            perm[p] = t
+        pv = G[c * k + c]
         if pv == 0.0 or not math.isfinite(pv):
             return False
         for r in range(c + 1, k):
-            Gc = _row(buf, oG, c, k)
-            Gr = _row(buf, oG, r, k)
-            f = Gr[c] / pv
-            Gr[c] = f
+            f = G[r * k + c] / pv
+            G[r * k + c] = f
             if f != 0.0:
                 for j in range(c + 1, k):
-                    Gr[j] -= f * Gc[j]
-    return _finite(buf, oG, k * k)
+                    G[r * k + j] -= f * G[c * k + j]
+    return _finite(G, k * k)
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _lu_solve(buf, ist, oG, k, orhs, oout) -> None:
-    """buf[oout:] = G^-1 buf[orhs:] with G factored at buf[oG:] by :func:`_lu`."""
-    for i in range(k):
-        buf[oout + i] = buf[orhs + i]
-    for c in range(k):
-        p = ist[I_PIV + c]
-        if p != c:
-            tmp = buf[oout + c]
-            buf[oout + c] = buf[oout + p]
-            buf[oout + p] = tmp
-    for i in range(k):
-        Gi = _row(buf, oG, i, k)
-        out = buf[oout : oout + k]
-        s = out[i]
+def _lu_solve(G, k, perm, rhs, out) -> None:
+    """out = G^-1 rhs with G factored by :func:`_lu` (out is not rhs)."""
+    for i in range(k):  # L c = P rhs
+        s = rhs[perm[i]]
         for j in range(i):
-            s -= Gi[j] * out[j]
+            s -= G[i * k + j] * out[j]
         out[i] = s
-    for i in range(k - 1, -1, -1):
-        Gi = _row(buf, oG, i, k)
-        out = buf[oout : oout + k]
+    for i in range(k - 1, -1, -1):  # U out = c
         s = out[i]
         for j in range(i + 1, k):
-            s -= Gi[j] * out[j]
-        out[i] = s / Gi[i]
+            s -= G[i * k + j] * out[j]
+        out[i] = s / G[i * k + i]
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _lu_solve_t(buf, ist, oG, k, orhs, oout) -> None:
-    """buf[oout:] = G^-T buf[orhs:] with G factored at buf[oG:] (G^T = U^T L^T P)."""
-    for i in range(k):
-        buf[oout + i] = buf[orhs + i]
-    for i in range(k):  # U^T a = rhs, by rows of U
-        Gi = _row(buf, oG, i, k)
-        out = buf[oout : oout + k]
-        a = out[i] / Gi[i]
-        out[i] = a
-        for j in range(i + 1, k):
-            out[j] -= Gi[j] * a
-    for i in range(k - 1, -1, -1):  # L^T c = a (unit diagonal), by rows of L
-        Gi = _row(buf, oG, i, k)
-        out = buf[oout : oout + k]
-        a = out[i]
-        for j in range(i):
-            out[j] -= Gi[j] * a
-    for c in range(k - 1, -1, -1):  # out = P^T c
-        p = ist[I_PIV + c]
-        if p != c:
-            tmp = buf[oout + c]
-            buf[oout + c] = buf[oout + p]
-            buf[oout + p] = tmp
+def _lu_solve_t(G, k, perm, rhs, out) -> None:
+    """out = G^-T rhs with G factored by :func:`_lu` (G^T = U^T L^T P); rhs is
+    overwritten (out is not rhs)."""
+    for j in range(k):  # U^T a = rhs
+        s = rhs[j]
+        for i in range(j):
+            s -= G[i * k + j] * rhs[i]
+        rhs[j] = s / G[j * k + j]
+    for j in range(k - 2, -1, -1):  # L^T c = a (unit diagonal)
+        s = rhs[j]
+        for i in range(k - 1, j, -1):
+            s -= G[i * k + j] * rhs[i]
+        rhs[j] = s
+    for j in range(k):  # out = P^T c
+        out[perm[j]] = rhs[j]
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _transpose(buf, oM, rows, cols, oT) -> None:
-    """buf[oT:] (cols x rows) = M^T for M (rows x cols) at buf[oM:]."""
-    for i in range(rows):
-        for j in range(cols):
-            buf[oT + j * rows + i] = buf[oM + i * cols + j]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _gram_cols(buf, oM, rows, cols, oG, diag) -> None:
-    """buf[oG:] = M^T M + diag I (cols x cols): lower triangle by row updates, mirrored."""
-    for i in range(oG, oG + cols * cols):
-        buf[i] = 0.0
-    for r in range(rows):
-        for i in range(cols):
-            Mr = _row(buf, oM, r, cols)
-            Gi = _row(buf, oG, i, cols)
-            a = Mr[i]
+def _gram_rows(M, rows, cols, G, diag, T) -> None:
+    """G = M M^T + diag I (M rows x cols, G rows x rows); T (cols x rows) is scratch
+    for M^T when cols > SMALL."""
+    if cols <= SMALL:
+        for i in range(rows):
             for j in range(i + 1):
-                Gi[j] += a * Mr[j]
-    for i in range(cols):
-        buf[oG + i * cols + i] += diag
-        for j in range(i):
-            buf[oG + j * cols + i] = buf[oG + i * cols + j]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _pinv_factor(buf, ist, oM, rows, cols, oG, oT) -> bool:
-    """Factor (at buf[oG:]) the Gram matrix of the README's pinv of M (rows x cols at
-    buf[oM:]): M M^T (order rows) if rows <= cols, else M^T M (order cols), adding 1e-8
-    to its diagonal (once) when it has no finite inverse. False if it still has none.
-    buf[oT:] is scratch."""
-    if rows <= cols:
-        _transpose(buf, oM, rows, cols, oT)
-        src = oT
-        r = cols
-        k = rows
+                s = 0.0
+                for r in range(cols):
+                    s += M[i * cols + r] * M[j * cols + r]
+                G[i * rows + j] = s
     else:
-        src = oM
-        r = rows
-        k = cols
-    _gram_cols(buf, src, r, k, oG, 0.0)
-    if _lu(buf, ist, oG, k):
-        return True
-    _gram_cols(buf, src, r, k, oG, PINV_FALLBACK)
-    return _lu(buf, ist, oG, k)
+        for i in range(rows):
+            for j in range(cols):
+                T[j * rows + i] = M[i * cols + j]
+        for i in range(rows):
+            for j in range(i + 1):
+                G[i * rows + j] = 0.0
+        for r in range(cols):
+            for i in range(rows):
+                a = T[r * rows + i]
+                for j in range(i + 1):
+                    G[i * rows + j] += a * T[r * rows + j]
+    for i in range(rows):
+        G[i * rows + i] += diag
+        for j in range(i):
+            G[j * rows + i] = G[i * rows + j]
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _mv(buf, oM, rows, cols, ov, oout) -> None:
-    """out = M v."""
+def _gram_cols(M, rows, cols, G, diag) -> None:
+    """G = M^T M + diag I (M rows x cols, G cols x cols)."""
+    if cols <= SMALL:
+        for i in range(cols):
+            for j in range(i + 1):
+                s = 0.0
+                for r in range(rows):
+                    s += M[r * cols + i] * M[r * cols + j]
+                G[i * cols + j] = s
+    else:
+        for i in range(cols):
+            for j in range(i + 1):
+                G[i * cols + j] = 0.0
+        for r in range(rows):
+            for i in range(cols):
+                a = M[r * cols + i]
+                for j in range(i + 1):
+                    G[i * cols + j] += a * M[r * cols + j]
+    for i in range(cols):
+        G[i * cols + i] += diag
+        for j in range(i):
+            G[j * cols + i] = G[i * cols + j]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _pinv_factor(M, rows, cols, G, perm, T) -> bool:
+    """Factor G, the Gram matrix of the README's pinv of M (rows x cols): M M^T (order
+    rows) if rows <= cols, else M^T M (order cols), adding 1e-8 to its diagonal (once)
+    when it has no finite inverse. False if it still has none. T is scratch."""
+    if rows <= cols:
+        _gram_rows(M, rows, cols, G, 0.0, T)
+        if _lu(G, rows, perm):
+            return True
+        _gram_rows(M, rows, cols, G, PINV_FALLBACK, T)
+        return _lu(G, rows, perm)
+    _gram_cols(M, rows, cols, G, 0.0)
+    if _lu(G, cols, perm):
+        return True
+    _gram_cols(M, rows, cols, G, PINV_FALLBACK)
+    return _lu(G, cols, perm)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _mv(M, rows, cols, v, out) -> None:
+    """out = M v (M rows x cols)."""
     for i in range(rows):
-        Mi = _row(buf, oM, i, cols)
-        v = buf[ov : ov + cols]
         s = 0.0
         for j in range(cols):
-            s += Mi[j] * v[j]
-        buf[oout + i] = s
+            s += M[i * cols + j] * v[j]
+        out[i] = s
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _mtv(buf, oM, rows, cols, ov, oout) -> None:
+def _mtv(M, rows, cols, v, out) -> None:
     """out = M^T v (M rows x cols)."""
-    for j in range(cols):
-        buf[oout + j] = 0.0
-    for i in range(rows):
-        Mi = _row(buf, oM, i, cols)
-        out = buf[oout : oout + cols]
-        a = buf[ov + i]
+    if cols <= SMALL:
         for j in range(cols):
-            out[j] += Mi[j] * a
+            s = 0.0
+            for i in range(rows):
+                s += M[i * cols + j] * v[i]
+            out[j] = s
+    else:
+        for j in range(cols):
+            out[j] = 0.0
+        for i in range(rows):
+            a = v[i]
+            for j in range(cols):
+                out[j] += M[i * cols + j] * a
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _mm(buf, oP, p, q, oQ, r, oout) -> None:
-    """out (p x r) = P (p x q) Q (q x r), by row updates."""
-    for i in range(oout, oout + p * r):
-        buf[i] = 0.0
-    for i in range(p):
-        for k in range(q):
-            Oi = _row(buf, oout, i, r)
-            Qk = _row(buf, oQ, k, r)
-            a = buf[oP + i * q + k]
-            for j in range(r):
-                Oi[j] += a * Qk[j]
-
-
-@nb.njit(cache=True, error_model="numpy")
-def _mtm(buf, oP, q, p, oQ, r, oout) -> None:
-    """out (p x r) = P^T Q for P (q x p), Q (q x r), by row updates."""
-    for i in range(oout, oout + p * r):
-        buf[i] = 0.0
-    for k in range(q):
+def _mm(P, p, q, Q, r, out) -> None:
+    """out (p x r) = P (p x q) Q (q x r)."""
+    if r <= SMALL:
         for i in range(p):
-            Oi = _row(buf, oout, i, r)
-            Qk = _row(buf, oQ, k, r)
-            a = buf[oP + k * p + i]
             for j in range(r):
-                Oi[j] += a * Qk[j]
+                s = 0.0
+                for k in range(q):
+                    s += P[i * q + k] * Q[k * r + j]
+                out[i * r + j] = s
+    else:
+        for i in range(p):
+            for j in range(r):
+                out[i * r + j] = 0.0
+            for k in range(q):
+                a = P[i * q + k]
+                for j in range(r):
+                    out[i * r + j] += a * Q[k * r + j]
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _mmt(buf, oP, p, q, oQ, r, oout) -> None:
+def _mtm(P, q, p, Q, r, out) -> None:
+    """out (p x r) = P^T Q for P (q x p), Q (q x r)."""
+    if r <= SMALL:
+        for i in range(p):
+            for j in range(r):
+                s = 0.0
+                for k in range(q):
+                    s += P[k * p + i] * Q[k * r + j]
+                out[i * r + j] = s
+    else:
+        for i in range(p * r):
+            out[i] = 0.0
+        for k in range(q):
+            for i in range(p):
+                a = P[k * p + i]
+                for j in range(r):
+                    out[i * r + j] += a * Q[k * r + j]
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _mmt(P, p, q, Q, r, out) -> None:
     """out (p x r) = P Q^T for P (p x q), Q (r x q), by dot products."""
     for i in range(p):
         for j in range(r):
             s = 0.0
             for k in range(q):
-                s += buf[oP + i * q + k] * buf[oQ + j * q + k]
-            buf[oout + i * r + j] = s
+                s += P[i * q + k] * Q[j * q + k]
+            out[i * r + j] = s
 
 
 # ---- the rule ------------------------------------------------------------------------------
 @nb.njit(cache=True, error_model="numpy")
-def _reject(buf, ist, ost) -> None:
+def _reject(st, it) -> None:
     """A learning step without finite terms: it changes nothing but the stats and count."""
-    buf[ost + S_E] = math.nan
-    buf[ost + S_V] = math.nan
-    buf[ost + S_ETA] = math.nan
-    ist[I_REJECTED] += 1
+    st[S_E] = math.nan
+    st[S_V] = math.nan
+    st[S_ETA] = math.nan
+    it[I_REJECTED] += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _act(buf, ist, par, x, y_out) -> None:
-    """Smooth x, push it to X, output y = g(C (x_smooth + creativity v_avg) + h), push y."""
-    n = ist[I_N]
-    m = ist[I_M]
-    oC = ist[I_OC]
-    oh = ist[I_OH]
-    oxs = ist[I_OXS]
-    ova = ist[I_OVAVG]
-    oy = ist[I_OYOUT]
-    t = ist[I_T]
+def _act(bp, it, pp) -> None:
+    """x_smooth (already updated) to X; y = g(C (x_smooth + creativity v_avg) + h) to Y
+    and the y block; t += 1."""
+    n = it[I_N]
+    m = it[I_M]
+    t = it[I_T]
     slot = t % BUFFER
-    oxt = ist[I_OX] + slot * n
-    oyt = ist[I_OY] + slot * m
-    k = par[P_S4AVG]
-    if k > 1.0:
-        for j in range(n):
-            buf[oxs + j] += (x[j] - buf[oxs + j]) / k
-    else:
-        for j in range(n):
-            buf[oxs + j] = x[j]
-    cr = par[P_CREATIVITY]
+    C = _ptr(bp, it[I_OC])
+    h = _ptr(bp, it[I_OH])
+    xs = _ptr(bp, it[I_OXS])
+    va = _ptr(bp, it[I_OVAVG])
+    xt = _ptr(bp, it[I_OX] + slot * n)
+    yt = _ptr(bp, it[I_OY] + slot * m)
+    y = _ptr(bp, it[I_OYOUT])
     for j in range(n):
-        buf[oxt + j] = buf[oxs + j]
+        xt[j] = xs[j]
+    cr = pp[P_CREATIVITY]
     for i in range(m):
-        Ci = _row(buf, oC, i, n)
-        xs = buf[oxs : oxs + n]
-        va = buf[ova : ova + n]
         s = 0.0
         for j in range(n):
-            s += Ci[j] * (xs[j] + cr * va[j])
-        yi = math.tanh(s + buf[oh + i])
-        buf[oyt + i] = yi
-        buf[oy + i] = yi
-        y_out[i] = yi
-    ist[I_T] = t + 1
+            s += C[i * n + j] * (xs[j] + cr * va[j])
+        yi = math.tanh(s + h[i])
+        yt[i] = yi
+        y[i] = yi
+    it[I_T] = t + 1
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _learn(buf, ist, par) -> None:
+def _learn(bp, it, pp) -> None:
     """One learning step at tau = t - 1 from X[tau - d], Y[tau - d] and X[tau]."""
-    n = ist[I_N]
-    m = ist[I_M]
-    oC = ist[I_OC]  # (m, n)
-    oh = ist[I_OH]
-    oA = ist[I_OA]  # (n, m)
-    oS = ist[I_OS]  # (n, n)
-    ob = ist[I_OB]
-    ova = ist[I_OVAVG]
-    oL = ist[I_OL]  # (n, n)
-    ost = ist[I_OSTATS]
-    oxi = ist[I_OXI]
-    oyr = ist[I_OYR]
-    ogp = ist[I_OGP]
-    oeta = ist[I_OETA]
-    oyh = ist[I_OYHAT]
-    ov = ist[I_OV]
-    ochi = ist[I_OCHI]
-    omu = ist[I_OMU]
-    oeps = ist[I_OEPS]
-    o_r = ist[I_OR]
-    ow = ist[I_OW]
-    oq = ist[I_OQ]
-    op = ist[I_OP]
-    oG = ist[I_OG]
-    oT = ist[I_OT]
+    n = it[I_N]
+    m = it[I_M]
+    C = _ptr(bp, it[I_OC])  # (m, n)
+    h = _ptr(bp, it[I_OH])
+    A = _ptr(bp, it[I_OA])  # (n, m)
+    S = _ptr(bp, it[I_OS])  # (n, n)
+    b = _ptr(bp, it[I_OB])
+    va = _ptr(bp, it[I_OVAVG])
+    L = _ptr(bp, it[I_OL])  # (n, n)
+    st = _ptr(bp, it[I_OSTATS])
+    xi = _ptr(bp, it[I_OXI])
+    yr = _ptr(bp, it[I_OYR])
+    gp = _ptr(bp, it[I_OGP])
+    eta = _ptr(bp, it[I_OETA])
+    yh = _ptr(bp, it[I_OYHAT])
+    v = _ptr(bp, it[I_OV])
+    chi = _ptr(bp, it[I_OCHI])
+    mu = _ptr(bp, it[I_OMU])
+    eps = _ptr(bp, it[I_OEPS])
+    r_ = _ptr(bp, it[I_OR])
+    w = _ptr(bp, it[I_OW])
+    q_ = _ptr(bp, it[I_OQ])
+    p_ = _ptr(bp, it[I_OP])
+    G = _ptr(bp, it[I_OG])
+    T = _ptr(bp, it[I_OT])
+    perm = _ptr(it, I_PIV)
 
-    tau = ist[I_T] - 1
-    sd = (tau - int(par[P_S4DELAY])) % BUFFER
-    ox = ist[I_OX] + sd * n  # x = X[tau - d]
-    oyc = ist[I_OY] + sd * m  # y_c = Y[tau - d]
-    ox1 = ist[I_OX] + (tau % BUFFER) * n  # x' = X[tau]
+    tau = it[I_T] - 1
+    sd = (tau - int(pp[P_S4DELAY])) % BUFFER
+    x = _ptr(bp, it[I_OX] + sd * n)  # X[tau - d]
+    yc = _ptr(bp, it[I_OY] + sd * m)  # Y[tau - d]
+    x1 = _ptr(bp, it[I_OX] + (tau % BUFFER) * n)  # X[tau]
 
     # xi = x' - (A y_c + b + S x)
-    for i in range(n):
-        Ai = _row(buf, oA, i, m)
-        Si = _row(buf, oS, i, n)
-        yc = buf[oyc : oyc + m]
-        x = buf[ox : ox + n]
-        s = 0.0
-        for k in range(m):
-            s += Ai[k] * yc[k]
-        s += buf[ob + i]
-        s2 = 0.0
-        for j in range(n):
-            s2 += Si[j] * x[j]
-        buf[oxi + i] = buf[ox1 + i] - (s + s2)
-    # z = C x + h, y_r = g(z), g'(z) = 1 - y_r^2
-    for k in range(m):
-        Ck = _row(buf, oC, k, n)
-        x = buf[ox : ox + n]
-        s = 0.0
-        for j in range(n):
-            s += Ck[j] * x[j]
-        yk = math.tanh(s + buf[oh + k])
-        buf[oyr + k] = yk
-        buf[ogp + k] = 1.0 - yk * yk
-    # L = A diag(g') C + S
-    for i in range(oL, oL + n * n):
-        buf[i] = 0.0
-    for i in range(n):
-        for k in range(m):
-            Li = _row(buf, oL, i, n)
-            Ck = _row(buf, oC, k, n)
-            a = buf[oA + i * m + k] * buf[ogp + k]
-            for j in range(n):
-                Li[j] += a * Ck[j]
-        for j in range(n):
-            buf[oL + i * n + j] += buf[oS + i * n + j]
     xi2 = 0.0
     for i in range(n):
-        xi2 += buf[oxi + i] * buf[oxi + i]
-    buf[ost + S_XI] = math.sqrt(xi2)
+        s = 0.0
+        for k in range(m):
+            s += A[i * m + k] * yc[k]
+        s += b[i]
+        s2 = 0.0
+        for j in range(n):
+            s2 += S[i * n + j] * x[j]
+        e = x1[i] - (s + s2)
+        xi[i] = e
+        xi2 += e * e
+    st[S_XI] = math.sqrt(xi2)
+    # z = C x + h, y_r = g(z), g'(z) = 1 - y_r^2
+    for k in range(m):
+        s = 0.0
+        for j in range(n):
+            s += C[k * n + j] * x[j]
+        yk = math.tanh(s + h[k])
+        yr[k] = yk
+        gp[k] = 1.0 - yk * yk
+    # L = A diag(g') C + S
+    if n <= SMALL:  # four entries of a row at a time, each summed in a register
+        for i in range(n):
+            Ai = _ptr(A, i * m)
+            Li = _ptr(L, i * n)
+            Si = _ptr(S, i * n)
+            j = 0
+            while j + 4 <= n:
+                s0 = 0.0
+                s1 = 0.0
+                s2 = 0.0
+                s3 = 0.0
+                for k in range(m):
+                    a = Ai[k] * gp[k]
+                    Ck = _ptr(C, k * n + j)
+                    s0 += a * Ck[0]
+                    s1 += a * Ck[1]
+                    s2 += a * Ck[2]
+                    s3 += a * Ck[3]
+                Li[j] = s0 + Si[j]
+                Li[j + 1] = s1 + Si[j + 1]
+                Li[j + 2] = s2 + Si[j + 2]
+                Li[j + 3] = s3 + Si[j + 3]
+                j += 4
+            while j < n:
+                s = 0.0
+                for k in range(m):
+                    s += (Ai[k] * gp[k]) * C[k * n + j]
+                Li[j] = s + Si[j]
+                j += 1
+    else:
+        for i in range(n):
+            for j in range(n):
+                L[i * n + j] = 0.0
+            for k in range(m):
+                a = A[i * m + k] * gp[k]
+                for j in range(n):
+                    L[i * n + j] += a * C[k * n + j]
+            for j in range(n):
+                L[i * n + j] += S[i * n + j]
     # eta = pinv(A) xi; y_hat = y_r + causeaware eta
-    if not _pinv_factor(buf, ist, oA, n, m, oG, oT):
-        _reject(buf, ist, ost)
+    if not _pinv_factor(A, n, m, G, perm, T):
+        _reject(st, it)
         return
     if n <= m:  # pinv(A) = A^T (A A^T)^-1
-        _lu_solve(buf, ist, oG, n, oxi, ow)
-        _mtv(buf, oA, n, m, ow, oeta)
+        _lu_solve(G, n, perm, xi, w)
+        _mtv(A, n, m, w, eta)
     else:  # pinv(A) = (A^T A)^-1 A^T
-        _mtv(buf, oA, n, m, oxi, o_r)
-        _lu_solve(buf, ist, oG, m, o_r, oeta)
-    ca = par[P_CAUSEAWARE]
+        _mtv(A, n, m, xi, r_)
+        _lu_solve(G, m, perm, r_, eta)
+    ca = pp[P_CAUSEAWARE]
     for k in range(m):
-        buf[oyh + k] = buf[oyr + k] + ca * buf[oeta + k]
+        yh[k] = yr[k] + ca * eta[k]
     # v = L+ xi, chi = L+^T v
-    pseudo = int(par[P_PSEUDO])
+    pseudo = int(pp[P_PSEUDO])
     if pseudo == 0:  # L+ = pinv(L) = L^T (L L^T)^-1
-        if not _pinv_factor(buf, ist, oL, n, n, oG, oT):
-            _reject(buf, ist, ost)
+        if not _pinv_factor(L, n, n, G, perm, T):
+            _reject(st, it)
             return
-        _lu_solve(buf, ist, oG, n, oxi, ow)
-        _mtv(buf, oL, n, n, ow, ov)
-        _mv(buf, oL, n, n, ov, oq)
-        _lu_solve_t(buf, ist, oG, n, oq, ochi)
+        _lu_solve(G, n, perm, xi, w)
+        _mtv(L, n, n, w, v)
+        _mv(L, n, n, v, q_)
+        _lu_solve_t(G, n, perm, q_, chi)
     else:
         # M (m x m, at G): 1 A^T L C^T, 2 A^T L A, 3 C L A; T = A^T L or C L (m x n)
         if pseudo == 3:
-            _mm(buf, oC, m, n, oL, n, oT)
+            _mm(C, m, n, L, n, T)
         else:
-            _mtm(buf, oA, n, m, oL, n, oT)
+            _mtm(A, n, m, L, n, T)
         if pseudo == 1:
-            _mmt(buf, oT, m, n, oC, m, oG)
+            _mmt(T, m, n, C, m, G)
         else:
-            _mm(buf, oT, m, n, oA, m, oG)
-        if not _lu(buf, ist, oG, m):  # a plain inverse: nothing regularises it
-            _reject(buf, ist, ost)
+            _mm(T, m, n, A, m, G)
+        if not _lu(G, m, perm):  # a plain inverse: nothing regularises it
+            _reject(st, it)
             return
         if pseudo == 3:  # u = M^-1 r, r = A^T xi (1, 2) or C xi (3)
-            _mv(buf, oC, m, n, oxi, o_r)
+            _mv(C, m, n, xi, r_)
         else:
-            _mtv(buf, oA, n, m, oxi, o_r)
-        _lu_solve(buf, ist, oG, m, o_r, ow)
+            _mtv(A, n, m, xi, r_)
+        _lu_solve(G, m, perm, r_, w)
         if pseudo == 1:  # v = C^T u; chi = A M^-T C v
-            _mtv(buf, oC, m, n, ow, ov)
-            _mv(buf, oC, m, n, ov, oq)
+            _mtv(C, m, n, w, v)
+            _mv(C, m, n, v, q_)
         else:  # v = A u; chi = (A or C^T) M^-T A^T v
-            _mv(buf, oA, n, m, ow, ov)
-            _mtv(buf, oA, n, m, ov, oq)
-        _lu_solve_t(buf, ist, oG, m, oq, op)
+            _mv(A, n, m, w, v)
+            _mtv(A, n, m, v, q_)
+        _lu_solve_t(G, m, perm, q_, p_)
         if pseudo == 3:
-            _mtv(buf, oC, m, n, op, ochi)
+            _mtv(C, m, n, p_, chi)
         else:
-            _mv(buf, oA, n, m, op, ochi)
-    # E = v.v, mu = diag(g') A^T chi, eps = 2 sense mu o (C v)
+            _mv(A, n, m, p_, chi)
+    # E = v.v, mu = diag(g') A^T chi, eps = 2 sense mu o (C v); the finiteness of chi,
+    # mu and eps is checked in the loops that read or make them
+    finite = math.isfinite(xi2)
     E = 0.0
     for i in range(n):
-        E += buf[ov + i] * buf[ov + i]
+        E += v[i] * v[i]
+        if not math.isfinite(chi[i]):
+            finite = False
+    _mtv(A, n, m, chi, mu)
+    sense2 = 2.0 * pp[P_SENSE]
     eta2 = 0.0
     for k in range(m):
-        eta2 += buf[oeta + k] * buf[oeta + k]
-    _mtv(buf, oA, n, m, ochi, omu)
-    sense2 = 2.0 * par[P_SENSE]
-    for k in range(m):
-        buf[omu + k] *= buf[ogp + k]
-        Ck = _row(buf, oC, k, n)
-        v = buf[ov : ov + n]
+        eta2 += eta[k] * eta[k]
+        mk = mu[k] * gp[k]
+        mu[k] = mk
         s = 0.0
         for j in range(n):
-            s += Ck[j] * v[j]
-        buf[oeps + k] = sense2 * buf[omu + k] * s
-    buf[ost + S_E] = E
-    buf[ost + S_V] = math.sqrt(E)
-    buf[ost + S_ETA] = math.sqrt(eta2)
+            s += C[k * n + j] * v[j]
+        ek = sense2 * mk * s
+        eps[k] = ek
+        if not (math.isfinite(mk) and math.isfinite(ek)):
+            finite = False
+    st[S_E] = E
+    st[S_V] = math.sqrt(E)
+    st[S_ETA] = math.sqrt(eta2)
     # a step whose terms are not finite changes nothing (LpzRobots would write NaN)
-    if not (
-        math.isfinite(E)
-        and math.isfinite(xi2)
-        and math.isfinite(eta2)
-        and _finite(buf, ochi, n)
-        and _finite(buf, omu, m)
-        and _finite(buf, oeps, m)
-    ):
-        _reject(buf, ist, ost)
+    if not (finite and math.isfinite(E) and math.isfinite(eta2)):
+        _reject(st, it)
         return
 
     for i in range(n):
-        buf[ova + i] += 0.1 * (buf[ov + i] - buf[ova + i])
-    s_log = 0.1 / (E + 0.001) if par[P_LOG] != 0.0 else 1.0
-    damping = par[P_DAMPING]
-    eps_a = par[P_EPS_A]
+        va[i] += 0.1 * (v[i] - va[i])
+    s_log = 0.1 / (E + 0.001) if pp[P_LOG] != 0.0 else 1.0
+    damping = pp[P_DAMPING]
+    eps_a = pp[P_EPS_A]
     if eps_a > 0.0:
-        cm = par[P_CLIP_MODEL]
+        cm = pp[P_CLIP_MODEL]
+        # A += clip(eps_a xi y_hat^T), then A += clip(damping (I - A)^3) on the new A
         for i in range(n):
-            Ai = _row(buf, oA, i, m)
-            yh = buf[oyh : oyh + m]
-            exi = eps_a * buf[oxi + i]
+            exi = eps_a * xi[i]
             for k in range(m):
-                Ai[k] += _clip(exi * yh[k], cm)
-        if damping != 0.0:  # A += clip(damping (A_nat - A)^3), A_nat = I, the new A
+                A[i * m + k] += _clip(exi * yh[k], cm)
+        if damping != 0.0:
             for i in range(n):
-                Ai = _row(buf, oA, i, m)
                 for k in range(m):
-                    dd = (1.0 if i == k else 0.0) - Ai[k]
-                    Ai[k] += _clip(damping * dd * dd * dd, cm)
-        if par[P_EXTENDED] != 0.0:
-            fs = eps_a * par[P_FACTOR_S]
+                    dd = (1.0 if i == k else 0.0) - A[i * m + k]
+                    A[i * m + k] += _clip(damping * dd * dd * dd, cm)
+        if pp[P_EXTENDED] != 0.0:
+            fs = eps_a * pp[P_FACTOR_S]
             dS = 10.0 * damping
             for i in range(n):
-                Si = _row(buf, oS, i, n)
-                x = buf[ox : ox + n]
-                fxi = fs * buf[oxi + i]
+                fxi = fs * xi[i]
                 for j in range(n):
-                    Si[j] += _clip(fxi * x[j] - dS * Si[j], cm)
-        fb = eps_a * par[P_FACTOR_B]
+                    S[i * n + j] += _clip(fxi * x[j] - dS * S[i * n + j], cm)
+        fb = eps_a * pp[P_FACTOR_B]
         for i in range(n):
-            buf[ob + i] += _clip(fb * buf[oxi + i] - damping * buf[ob + i], cm)
-    eps_c = par[P_EPS_C]
+            b[i] += _clip(fb * xi[i] - damping * b[i], cm)
+    eps_c = pp[P_EPS_C]
     if eps_c > 0.0:
-        cc = par[P_CLIP_CONTROLLER]
+        cc = pp[P_CLIP_CONTROLLER]
         se = s_log * eps_c
-        harmony = par[P_HARMONY]
+        harmony = pp[P_HARMONY]
         for k in range(m):
-            Ck = _row(buf, oC, k, n)
-            x = buf[ox : ox + n]
-            v = buf[ov : ov + n]
-            mk = buf[omu + k]
-            ey = buf[oeps + k] * buf[oyr + k]
+            mk = mu[k]
+            ey = eps[k] * yr[k]
             for j in range(n):
-                Ck[j] += _clip(se * (mk * (v[j] + harmony * x[j]) - ey * x[j]), cc)
+                C[k * n + j] += _clip(se * (mk * (v[j] + harmony * x[j]) - ey * x[j]), cc)
         if damping != 0.0:  # C += clip(damping (C_nat - C)^3), C_nat = 1.2 I, the new C
             for k in range(m):
-                Ck = _row(buf, oC, k, n)
                 for j in range(n):
-                    dd = (1.2 if k == j else 0.0) - Ck[j]
-                    Ck[j] += _clip(damping * dd * dd * dd, cc)
-        sh = se * par[P_FACTOR_H]
+                    dd = (1.2 if k == j else 0.0) - C[k * n + j]
+                    C[k * n + j] += _clip(damping * dd * dd * dd, cc)
+        sh = se * pp[P_FACTOR_H]
         for k in range(m):
-            buf[oh + k] += _clip(sh * (harmony * buf[omu + k] - buf[oeps + k] * buf[oyr + k]), cc)
-    ist[I_LEARNED] += 1
+            h[k] += _clip(sh * (harmony * mu[k] - eps[k] * yr[k]), cc)
+    it[I_LEARNED] += 1
 
 
 @nb.njit(cache=True, error_model="numpy")
+def _take_x(xp, sx, nx, bp, it, pp) -> bool:
+    """False if x (nx values at xp, sx bytes apart) has a NaN/Inf; else
+    x_smooth += (x - x_smooth) / s4avg, or x_smooth = x."""
+    for j in range(nx):
+        if not math.isfinite(_load(xp, j * sx)):
+            return False
+    n = it[I_N]
+    xs = _ptr(bp, it[I_OXS])
+    k = pp[P_S4AVG]
+    if k > 1.0:
+        for j in range(n):
+            xs[j] += (_load(xp, j * sx) - xs[j]) / k
+    else:
+        for j in range(n):
+            xs[j] = _load(xp, j * sx)
+    return True
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _give_y(yp, sy, bp, it) -> None:
+    """y_out (at yp, sy bytes apart) = the y block, the latest output."""
+    y = _ptr(bp, it[I_OYOUT])
+    for i in range(it[I_M]):
+        _store(yp, i * sy, y[i])
+
+
+@nb.njit(cache=True, inline="always", error_model="numpy")
 def step_one(buf, ist, par, x, y_out, learn) -> int:
-    """One Sox step: check x, act (y from the parameters before this step), then learn."""
-    if not _all_finite(x):
-        if par[P_SKIP_NONFINITE] != 0.0:
-            ist[I_SKIPPED] += 1
-            oy = ist[I_OYOUT]
-            for k in range(ist[I_M]):
-                y_out[k] = buf[oy + k]
+    """One Sox step: check x, act (y from the parameters before this step), then learn.
+
+    Inlined where another compiled function calls it (the batch and fused steps), so
+    that the views of their arrays that they pass need no reference counting either.
+    """
+    # pointers from here on (see _ptr); x and y_out are the caller's vectors, of any
+    # strides, read and written through their byte strides
+    bp = _ptr(buf, 0)
+    it = _ptr(ist, 0)
+    pp = _ptr(par, 0)
+    xp = _raw(x)
+    sx = x.strides[0]
+    yp = _raw_out(y_out)
+    sy = y_out.strides[0]
+    if not _take_x(xp, sx, x.shape[0], bp, it, pp):
+        if pp[P_SKIP_NONFINITE] != 0.0:
+            it[I_SKIPPED] += 1
+            _give_y(yp, sy, bp, it)
             return SKIPPED_INPUT
         return NONFINITE_INPUT
-    _act(buf, ist, par, x, y_out)
-    if learn and ist[I_T] > BUFFER:
-        _learn(buf, ist, par)
+    _act(bp, it, pp)
+    _give_y(yp, sy, bp, it)
+    if learn and it[I_T] > BUFFER:
+        _learn(bp, it, pp)
     return OK
