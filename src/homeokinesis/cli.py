@@ -99,8 +99,14 @@ def _summary(run_dir: Path) -> None:
         "center_area_covered",
         "flip_fraction",
         "saturation_fraction_max",
+        "root_displacement",
+        "root_path_length",
+        "root_area_covered",
+        "upside_down_fraction",
+        "joint_range_visited_mean",
+        "mujoco_warnings_total",
     ]
-    shown = {k: m[k] for k in keys if k in m}
+    shown = {k: m[k] for k in keys if k in m and m[k] is not None}
     if shown:
         width = max(len(k) for k in shown)
         for k, v in shown.items():
@@ -171,7 +177,21 @@ STAMPER_COLUMNS = (
     ("flip", lambda m: m.get("flip_fraction")),
     ("sat max", lambda m: m.get("saturation_fraction_max")),
 )
-SWEEP_COLUMNS = {"snake": SNAKE_COLUMNS, "stamper": STAMPER_COLUMNS}
+MODEL_COLUMNS = (
+    ("onset", lambda m: m.get("motion_onset_step")),
+    ("displacement", lambda m: m.get("root_displacement")),
+    ("path", lambda m: m.get("root_path_length")),
+    ("area", lambda m: m.get("root_area_covered")),
+    ("height mean", lambda m: (m.get("root_height") or {}).get("mean")),
+    ("upside down", lambda m: m.get("upside_down_fraction")),
+    ("range visited", lambda m: m.get("joint_range_visited_mean")),
+    ("flip", lambda m: m.get("flip_fraction")),
+    ("sat max", lambda m: m.get("saturation_fraction_max")),
+    ("nonfinite", lambda m: m.get("nonfinite_params")),
+    ("max |C|", lambda m: (m.get("param_abs_max") or {}).get("C")),
+    ("warnings", lambda m: m.get("mujoco_warnings_total")),
+)
+SWEEP_COLUMNS = {"snake": SNAKE_COLUMNS, "stamper": STAMPER_COLUMNS, "model": MODEL_COLUMNS}
 
 
 def _seeds(text: str) -> list[int]:
@@ -190,8 +210,9 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     settings = _settings(args.set)
     seeds = _seeds(args.seeds)
+    base = scenario(args.scenario)  # a model file's scenario is named after the file
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{args.scenario}-{stamp}"
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.scenario}-{stamp}"
     results = run_seeds(
         args.scenario,
         seeds,
@@ -201,7 +222,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
         plots=args.plots,
     )
-    columns = SWEEP_COLUMNS[scenario(args.scenario).robot]
+    columns = SWEEP_COLUMNS[base.robot]
     head = ["seed", *(name for name, _ in columns)]
     print(" | ".join(head))
     print(" | ".join("---" for _ in head))
@@ -220,9 +241,16 @@ def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.controllers import RULES
     from homeokinesis.experiment.config import ROBOTS, SCENARIOS, scenario
 
+    if args.model:
+        from homeokinesis.robots.model_file import describe_wiring
+
+        cfg = scenario(args.model)
+        print("\n".join(describe_wiring(cfg.model)))
+        return 0
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
         print(f"  {name:<14} {text}")
+    print(f"  {'FILE.xml':<14} any MuJoCo model file as the body (see `list --model FILE`)")
     print(f"robots: {', '.join(ROBOTS)}")
     print("rules (--set controller.rule=NAME):")
     for name, entry in RULES.items():
@@ -279,7 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scenario and write a run directory")
-    r.add_argument("scenario", help="robot or scenario name (see `homeokinesis list`)")
+    r.add_argument(
+        "scenario",
+        help="scenario name (see `homeokinesis list`) or the path of a MuJoCo model file (.xml)",
+    )
     r.add_argument("--steps", type=int, help="control steps (default: the scenario's)")
     r.add_argument("--seed", type=int, help="seed of the run (default 0)")
     r.add_argument("--out", help="run directory (default runs/SCENARIO-seedS-TIME)")
@@ -316,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_cmd_video)
 
     w = sub.add_parser("sweep", help="run a scenario over several seeds, print a metrics table")
-    w.add_argument("scenario")
+    w.add_argument("scenario", help="scenario name or the path of a MuJoCo model file (.xml)")
     w.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,3,7 (default 0-4)")
     w.add_argument("--steps", type=int)
     w.add_argument("--out", help="parent folder of the runs")
@@ -329,6 +360,11 @@ def build_parser() -> argparse.ArgumentParser:
     li.add_argument("--settings", action="store_true", help="also list the run settings")
     li.add_argument("--scenario", default="snake", help="whose settings --settings lists")
     li.add_argument("--rule", help="list the settings with this learning rule")
+    li.add_argument(
+        "--model",
+        metavar="FILE",
+        help="print how a MuJoCo model file is wired: motors, sensors, root, floor",
+    )
     li.set_defaults(func=_cmd_list)
 
     d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")

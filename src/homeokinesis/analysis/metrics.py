@@ -8,7 +8,8 @@ control steps: a logged row stands for ``log_every`` steps, so an episode of row
 Generic metrics are computed for every agent; the snake metrics (motion onset, the C/A
 statistics around it, altitudes, the centre's track) only for agents whose signals have
 the snake observables ``altitude_max`` and ``altitude_min``, each only where its columns
-exist. Unknown robots get the generic metrics.
+exist. Unknown robots get the generic metrics. An agent whose body is a model file
+(``robot = "model"``) gets the metrics of any body as well (:func:`model_metrics`).
 """
 
 from __future__ import annotations
@@ -66,6 +67,14 @@ ENTANGLE_MAX_GAP_STEPS = 10
 AREA_GROWTH_STEPS = (10_000, 20_000, 50_000, 100_000, 165_000, 200_000)
 #: Observables that mark an agent as a snake.
 SNAKE_OBSERVABLES = ("altitude_max", "altitude_min")
+
+#: Joint range visited (model files): each joint's range is split into this many equal
+#: bins; the share visited is the share of bins holding at least one logged position.
+RANGE_BINS = 20
+#: Observables of a model file's root body (robots.model_file).
+MODEL_OBSERVABLES = ("root_x", "root_y", "root_z", "root_up")
+
+MODEL_THRESHOLDS = {"RANGE_BINS": RANGE_BINS}
 
 THRESHOLDS = {
     "ONSET_THRESHOLD": ONSET_THRESHOLD,
@@ -338,7 +347,11 @@ def compute_metrics(run_dir: str | Path) -> dict:
         p, (ns, nm) = a["prefix"], shapes[a["prefix"]]
         wanted += [f"{p}/x{i}" for i in range(ns)] + [f"{p}/y{i}" for i in range(nm)]
         wanted += [c for c in (f"{p}/E", *(f"{p}/{o}" for o in _OBSERVABLES)) if c in names]
-    sig = read_stream(run_dir, "signals", wanted)
+        if a.get("robot") == "model":
+            wanted += [c for c in (f"{p}/{o}" for o in MODEL_OBSERVABLES) if c in names]
+            joints = (a.get("characterization") or {}).get("joints") or []
+            wanted += [j["qpos_column"] for j in joints if j.get("qpos_column") in names]
+    sig = read_stream(run_dir, "signals", list(dict.fromkeys(wanted)))
     par = read_stream(run_dir, "params") if has_stream(run_dir, "params") else None
     steps = sig["step"]
 
@@ -360,6 +373,10 @@ def compute_metrics(run_dir: str | Path) -> dict:
         if a.get("robot") == "stamper":
             res.update(stamper_metrics(a, sig, par, meta, log_every))
             out["thresholds"] = {**THRESHOLDS, **STAMPER_THRESHOLDS}
+        if a.get("robot") == "model":
+            control_interval = float(meta.get("control_interval") or 0.01)
+            res.update(model_metrics(a, sig, log_every, control_interval, run_dir))
+            out["thresholds"] = {**THRESHOLDS, **MODEL_THRESHOLDS}
         out["agents"][a["prefix"]] = res
     pairs = {m.group(1): sig[m.group(0)] for c in wanted if (m := _CONTACTS.fullmatch(c))}
     if pairs:
@@ -504,6 +521,117 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
         res["center_area_growth"] = growth
         res["center_area_10000"] = area_at.get(10_000)
         res["center_area_165000"] = area_at.get(165_000)
+    return res
+
+
+# --- any body: a model file --------------------------------------------------------------
+
+
+def model_joint_speed(
+    agent: dict, sig: dict, x: np.ndarray, log_every: int, control_interval: float
+) -> np.ndarray | None:
+    """Joint speed / nominal speed of a model file's actuated joints, (T, k).
+
+    With ``model.sensors = "joint_velocity"`` the sensors are that already
+    (x_i = qdot_i / speed). Otherwise it comes from the logged joint positions of
+    consecutive rows: |q_t - q_{t-1}| / (control_interval * speed), the first row 0; None
+    when ``log_every`` > 1 (consecutive rows are not consecutive steps) or no joint is
+    logged.
+    """
+    ch = agent.get("characterization") or {}
+    if ch.get("sensors_choice") == "joint_velocity":
+        return x
+    cols = [j["qpos_column"] for j in ch.get("joints") or [] if j.get("qpos_column") in sig]
+    if not cols or log_every != 1:
+        return None
+    q = np.column_stack([sig[c] for c in cols])
+    out = np.zeros_like(q)
+    out[1:] = np.abs(np.diff(q, axis=0)) / (control_interval * float(ch.get("speed", 10.0)))
+    return out
+
+
+def range_visited(q: np.ndarray, lo: float, hi: float, bins: int = RANGE_BINS) -> float:
+    """Share of the range [lo, hi] visited by the positions ``q``: the range is split into
+    ``bins`` equal bins, and the share is the number of bins holding at least one finite
+    position, divided by ``bins`` (positions beyond a limit count in its end bin)."""
+    q = q[np.isfinite(q)]
+    if not hi > lo or len(q) == 0:
+        return math.nan
+    k = np.clip(np.floor((q - lo) / (hi - lo) * bins), 0, bins - 1).astype(np.int64)
+    return float(len(np.unique(k)) / bins)
+
+
+def model_metrics(
+    agent: dict, sig: dict, log_every: int, control_interval: float, run_dir: str | Path
+) -> dict:
+    """The metrics of any body, for an agent whose body is a model file.
+
+    - ``motion_onset_step``: the snake's definition (:func:`motion_onset_step`) on the
+      actuated joints' speed / ``model.speed`` (:func:`model_joint_speed`): the step after
+      which the 100-step mean of a(t) = mean_i |qdot_i| / speed stays above
+      ONSET_THRESHOLD (0.15) to the end of the run; null if it does not.
+    - ``root_displacement``: horizontal distance of the root body from its first to its
+      last logged position, m; ``root_path_length``: the sum of its horizontal steps, m;
+      ``root_area_covered``: area of the convex hull of its horizontal track, m^2;
+      ``root_max_distance``: its largest horizontal distance from the start, m. Only for
+      a root that can move horizontally (a free or a slide joint), else null.
+    - ``root_height``: mean, min and max of the root body's height (``root_z``), m;
+      ``upside_down_fraction``: share of rows in which the root body's z axis points
+      down (``root_up`` < 0).
+    - ``joint_range_visited``: per actuated joint with a range, the share of its range
+      visited (:func:`range_visited`, RANGE_BINS bins), from the logged ``qpos``;
+      ``joint_range_visited_mean`` and ``_min`` over those joints.
+    - ``mujoco_warnings``: MuJoCo's warning counters of the run (mujoco_warnings.json, {}
+      when none), ``mujoco_warnings_total`` their sum.
+
+    Flips (``flip_fraction``), saturation (``saturation_fraction``) and the parameter
+    checks (``nonfinite_params``, ``param_abs_max``) are the generic metrics of every agent.
+    """
+    p = agent["prefix"]
+    ch = agent.get("characterization") or {}
+    steps = sig["step"]
+    res: dict = {}
+    ns = int(agent.get("n_sensors") or 0)
+    x = agent_vectors(sig, p, "x", ns)
+    speed = model_joint_speed(agent, sig, x, log_every, control_interval)
+    res["motion_onset_step"] = None if speed is None else motion_onset_step(steps, speed, log_every)
+    if speed is None:
+        res["motion_onset_note"] = "not computed: needs every step logged (log_every = 1)"
+    has = all(f"{p}/{o}" in sig for o in MODEL_OBSERVABLES)
+    if has and len(steps):
+        rx, ry, rz = (sig[f"{p}/root_{c}"] for c in "xyz")
+        xy = np.column_stack((rx, ry))
+        fin = xy[np.isfinite(xy).all(axis=1)]
+        if ch.get("root_moves", True) and len(fin):
+            res["root_displacement"] = float(np.hypot(*(fin[-1] - fin[0])))
+            res["root_path_length"] = path_length(xy)
+            res["root_area_covered"] = hull_area(xy)
+            res["root_max_distance"] = float(np.hypot(*(fin - fin[0]).T).max())
+        else:
+            for k in ("displacement", "path_length", "area_covered", "max_distance"):
+                res[f"root_{k}"] = None
+        z = rz[np.isfinite(rz)]
+        res["root_height"] = {
+            "mean": float(z.mean()) if len(z) else None,
+            "min": float(z.min()) if len(z) else None,
+            "max": float(z.max()) if len(z) else None,
+        }
+        up = sig[f"{p}/root_up"]
+        res["upside_down_fraction"] = float((up < 0).mean())
+    visited = {}
+    for j in ch.get("joints") or []:
+        col = j.get("qpos_column")
+        if j.get("range") is None or col not in sig:
+            continue
+        visited[j["name"]] = range_visited(np.asarray(sig[col]), *j["range"])
+    res["joint_range_visited"] = visited
+    values = [v for v in visited.values() if math.isfinite(v)]
+    res["joint_range_visited_mean"] = float(np.mean(values)) if values else None
+    res["joint_range_visited_min"] = float(np.min(values)) if values else None
+    path = Path(run_dir) / "mujoco_warnings.json"
+    warnings = json.loads(path.read_text()) if path.exists() else {}
+    res["mujoco_warnings"] = warnings
+    res["mujoco_warnings_total"] = int(sum(warnings.values()))
     return res
 
 

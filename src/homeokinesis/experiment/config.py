@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 from homeokinesis.config import (
@@ -25,12 +27,13 @@ from homeokinesis.config import (
 from homeokinesis.controllers import HomeokineticConfig
 from homeokinesis.controllers.registry import RULES, rule_config
 from homeokinesis.errors import ConfigError
+from homeokinesis.robots.model_file import ModelConfig, inspect_model
 from homeokinesis.robots.snake import SnakeConfig
 from homeokinesis.robots.stamper import StamperConfig
 from homeokinesis.robots.world import Obstacle, WorldConfig
 from homeokinesis.wiring import NoiseConfig, WiringConfig
 
-ROBOTS = ("snake", "stamper")
+ROBOTS = ("snake", "stamper", "model")
 
 # The settings of any registered rule; the `rule` field says which (a tagged union).
 ControllerConfig = typing.Union[tuple(r.config for r in RULES.values())]  # noqa: UP007
@@ -109,6 +112,10 @@ class RunConfig:
     world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     snake: SnakeConfig = param(default_factory=SnakeConfig, help="the snake's body")
     stamper: StamperConfig = param(default_factory=StamperConfig, help="the rocking stamper's body")
+    model: ModelConfig = param(
+        default_factory=ModelConfig,
+        help="a MuJoCo model file as the body (robot = 'model'; `homeokinesis run FILE.xml`)",
+    )
     controller: ControllerConfig = param(
         default_factory=HomeokineticConfig,
         help="the controller of every agent; controller.rule picks the learning rule",
@@ -147,6 +154,8 @@ class RunConfig:
                     f"{self.robot}.start_pos/start_yaw would be overridden by "
                     "agents[].pos/yaw; set the start in one place only"
                 )
+        if self.robot == "model":
+            self._check_model()
         obstacles = {o.name for o in self.world.obstacles}
         for e in self.events:
             if e.agent and e.agent not in prefixes:
@@ -166,9 +175,26 @@ class RunConfig:
                         f"{self.controller.rule!r}; valid: {', '.join(names)}"
                     )
 
+    def _check_model(self) -> None:
+        if not self.model.path:
+            raise ConfigError(
+                "robot = 'model' needs model.path, the MJCF file of the body "
+                "(or run the file itself: homeokinesis run FILE.xml)"
+            )
+        info = inspect_model(self.model)
+        for e in self.events:
+            if e.kind == "move_body" and not info.free_root:
+                joints = ", ".join(f"{n} ({t})" for n, t in info.root_joints) or "none"
+                raise ConfigError(
+                    f"event move_body at step {e.step}: {Path(info.path).name} is not "
+                    f"free-floating (its root body {info.root_body} has the joints {joints}, "
+                    "not a free joint), so it cannot be moved; move_body needs a model whose "
+                    "root body has a free joint"
+                )
+
     @property
-    def body(self) -> SnakeConfig | StamperConfig:
-        """The config of the robot in use (``snake`` or ``stamper``)."""
+    def body(self) -> SnakeConfig | StamperConfig | ModelConfig:
+        """The config of the robot in use (``snake``, ``stamper`` or ``model``)."""
         return getattr(self, self.robot)
 
     @property
@@ -283,6 +309,53 @@ def _stamper() -> RunConfig:
     )
 
 
+def is_model_path(name: str) -> bool:
+    """True when a scenario argument names a model file rather than a scenario."""
+    return name not in SCENARIOS and (
+        name.lower().endswith(".xml") or os.sep in name or Path(name).exists()
+    )
+
+
+#: The controller of a model-file run: the paper rule as in the snake scenario (A = I,
+#: C diagonal with small entries, updates clipped to 0.005 per step), a start that suits
+#: any body whose sensor i answers motor i (the default wiring pairs each actuator with
+#: its joint's velocity). Measured with Gymnasium's ant, half_cheetah and swimmer, seeds
+#: 0-2, 50 000 steps each: all come alive (motion onset at steps 0-26, 63-80 and
+#: 256-415), no MuJoCo warnings, finite parameters (max |C| 1.1-6.4), flips 0.08-0.19 %.
+MODEL_CONTROLLER = HomeokineticConfig(init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005)
+
+#: Settings for particular model files, by the file's SHA-256 (only that exact file gets
+#: them: an edited copy is another model), as ``(file name, {dotted path: value})``,
+#: applied by :func:`model_scenario` before any --set. Empty: the three Gymnasium models
+#: measured all come alive with the defaults (MODEL_CONTROLLER).
+MODEL_DEFAULTS: dict[str, tuple[str, dict[str, Any]]] = {}
+
+
+def model_scenario(path: str) -> RunConfig:
+    """The run of the MJCF file ``path`` as the body of one agent, ``body0``.
+
+    The default controller (:data:`MODEL_CONTROLLER`), the file's own settings if it is
+    in :data:`MODEL_DEFAULTS`, and a tracking camera at a distance that fits the body.
+
+    Raises:
+        ConfigError: the file is missing, not MJCF, has no actuators, ... (ModelConfig).
+    """
+    model = ModelConfig(path=path)
+    info = inspect_model(model)
+    camera = round(min(20.0, max(1.5, 3.5 * info.extent)), 2)
+    cfg = RunConfig(
+        scenario=f"model-{Path(model.path).stem}",
+        robot="model",
+        model=model,
+        agents=(Placement(prefix="body0"),),
+        world=WorldConfig(camera_distance=camera),
+        controller=MODEL_CONTROLLER,
+    )
+    for key, value in MODEL_DEFAULTS.get(model.sha256, ("", {}))[1].items():
+        cfg = replace_path(cfg, key, value)
+    return cfg
+
+
 SCENARIOS: dict[str, tuple[Callable[[], RunConfig], str]] = {
     "snake": (_snake, "the paper's snake (Sec. 4, Figs. 5-8) on a plane"),
     "snake-cage": (_snake_cage, "two snakes in a walled cage, each with its own controller"),
@@ -331,15 +404,23 @@ RULE_DEFAULTS: dict[tuple[str, str], dict[str, Any]] = {
 def scenario(name: str, *, rule: str | None = None) -> RunConfig:
     """The default config of a named scenario, with the learning rule ``rule`` if given.
 
+    ``name`` may also be the path of an MJCF file (:func:`model_scenario`).
+
     A rule other than the scenario's own gets that rule's defaults, then the robot's
     settings for it (:data:`RULE_DEFAULTS`).
 
     Raises:
         ConfigError: unknown scenario or rule, listing the valid ones.
     """
-    if name not in SCENARIOS:
-        raise ConfigError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
-    cfg = SCENARIOS[name][0]()
+    if is_model_path(name):
+        cfg = model_scenario(name)
+    elif name not in SCENARIOS:
+        raise ConfigError(
+            f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}, or the path of a "
+            "MuJoCo model file (.xml)"
+        )
+    else:
+        cfg = SCENARIOS[name][0]()
     if rule is not None and rule != cfg.controller.rule:
         cfg = dataclasses.replace(cfg, controller=rule_config(rule))
         for path, value in RULE_DEFAULTS.get((cfg.robot, rule), {}).items():
@@ -352,6 +433,20 @@ def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
     for k, v in over.items():
         out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), dict) else v
     return out
+
+
+def _replace_model(cfg: RunConfig, key: str, value: Any) -> RunConfig:
+    """``cfg`` with ``model.{key}`` set; another ``path`` gets its own SHA-256. The
+    errors of ModelConfig name their setting (``model.path: ...``) already."""
+    try:
+        if key == "path":
+            model = dataclasses.replace(cfg.model, path=str(value), sha256="")
+        else:
+            model = replace_path(cfg.model, key, value)
+    except ConfigError as exc:
+        text = str(exc)
+        raise ConfigError(text if text.startswith("model.") else f"model.{text}") from None
+    return dataclasses.replace(cfg, model=model)
 
 
 def build_config(
@@ -388,6 +483,9 @@ def build_config(
     if file:
         cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), file))
     for key, value in settings:
+        if key.startswith("model."):
+            cfg = _replace_model(cfg, key.removeprefix("model."), parse_value(value))
+            continue
         cfg = replace_path(cfg, key, parse_value(value))
     for key, value in fields.items():
         if value is not None:
@@ -397,14 +495,18 @@ def build_config(
 
 __all__ = [
     "EVENT_KINDS",
+    "MODEL_DEFAULTS",
     "RULE_DEFAULTS",
     "SCENARIOS",
     "ControllerConfig",
     "Event",
+    "ModelConfig",
     "NoiseConfig",
     "Obstacle",
     "Placement",
     "RunConfig",
     "build_config",
+    "is_model_path",
+    "model_scenario",
     "scenario",
 ]

@@ -31,6 +31,7 @@ from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment.config import Event, RunConfig
 from homeokinesis.experiment.logs import ChunkWriter
 from homeokinesis.robots.base import Robot
+from homeokinesis.robots.model_file import ModelFile
 from homeokinesis.robots.snake import Snake
 from homeokinesis.robots.stamper import Stamper
 from homeokinesis.robots.world import Obstacle, build_world, model_xml
@@ -56,7 +57,7 @@ class Agent:
     ctrl_params: list[tuple[slice, np.ndarray]]  # params row columns <- flat live views
 
 
-ROBOT_CLASSES: dict[str, type[Robot]] = {"snake": Snake, "stamper": Stamper}
+ROBOT_CLASSES: dict[str, type[Robot]] = {"snake": Snake, "stamper": Stamper, "model": ModelFile}
 
 
 def make_robot(cfg: RunConfig, index: int) -> Robot:
@@ -68,6 +69,8 @@ def make_robot(cfg: RunConfig, index: int) -> Robot:
     if place.yaw is not None:
         changes["start_yaw"] = place.yaw
     body = dataclasses.replace(cfg.body, **changes)
+    if cfg.robot == "model":  # only the first agent keeps the model's own floor
+        return ModelFile(body, prefix=place.prefix, keep_floor=index == 0)
     return ROBOT_CLASSES[cfg.robot](body, prefix=place.prefix)
 
 

@@ -195,10 +195,12 @@ def build_world(
     spec.visual.global_.offwidth = config.offscreen_size[0]
     spec.visual.global_.offheight = config.offscreen_size[1]
 
+    # a model file that brings its own floor (robots.model_file) replaces the world's
+    floor = not any(getattr(robot, "provides_floor", False) for robot in robots)
     # MjSpec rejects some errors (e.g. a repeated name) when an element is added,
     # others only when compiling; both raise ValueError.
     try:
-        _add_scenery(spec, config)
+        _add_scenery(spec, config, floor=floor)
         for robot in robots:
             robot.attach(spec)
         model = spec.compile()
@@ -237,8 +239,8 @@ def check_no_warnings(model: mujoco.MjModel, data: mujoco.MjData) -> None:
         )
 
 
-def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig) -> None:
-    """Add floor, lights, camera, walls and obstacles to the world body."""
+def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig, *, floor: bool = True) -> None:
+    """Add floor (unless ``floor`` is False), lights, camera, walls and obstacles."""
     world = spec.worldbody
     floor_material = ""
     if config.textures:
@@ -266,20 +268,8 @@ def _add_scenery(spec: mujoco.MjSpec, config: WorldConfig) -> None:
 
     # priority=1 makes the floor's friction and condim win in robot-floor contacts, so
     # the floor_* settings alone set the ground's grip whatever the robots' geoms say.
-    world.add_geom(
-        name="floor",
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[config.floor_half_size, config.floor_half_size, 0.1],
-        friction=[
-            config.floor_friction,
-            config.floor_torsional_friction,
-            config.floor_rolling_friction,
-        ],
-        condim=config.floor_condim,
-        priority=1,
-        material=floor_material,
-        rgba=[1.0, 1.0, 1.0, 1.0] if config.textures else [0.3, 0.35, 0.4, 1.0],
-    )
+    if floor:
+        _add_floor(world, config, floor_material)
     world.add_light(
         name="light_top",
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
@@ -337,3 +327,21 @@ def _add_cage(spec: mujoco.MjSpec, half: float, height: float, thickness: float)
             size=[sx, sy, height / 2],
             rgba=list(_WALL_RGBA),
         )
+
+
+def _add_floor(world: mujoco.MjsBody, config: WorldConfig, material: str) -> None:
+    """The floor plane, named ``floor``."""
+    world.add_geom(
+        name="floor",
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[config.floor_half_size, config.floor_half_size, 0.1],
+        friction=[
+            config.floor_friction,
+            config.floor_torsional_friction,
+            config.floor_rolling_friction,
+        ],
+        condim=config.floor_condim,
+        priority=1,
+        material=material,
+        rgba=[1.0, 1.0, 1.0, 1.0] if config.textures else [0.3, 0.35, 0.4, 1.0],
+    )

@@ -1,0 +1,1027 @@
+"""Any MuJoCo model file (MJCF, ``.xml``) as the body of an agent.
+
+``homeokinesis run path/to/robot.xml`` puts the model into our world
+(:func:`homeokinesis.robots.world.build_world`) with :meth:`mujoco.MjSpec.attach`, every
+element name prefixed by the agent's prefix (``body0/hip_1``), and wires it to the
+controller by these rules (``homeokinesis list --model FILE`` prints the result):
+
+Motors
+    Every actuator of the model, in the model's order. The controller's y in [-1, 1] is
+    mapped linearly onto the actuator's ``ctrlrange``: ``ctrl = mid + y * half`` with
+    ``mid``, ``half`` the range's centre and half-width. An actuator without a ctrlrange
+    (``ctrllimited`` false) gets ``ctrl = y``, the raw [-1, 1]. ``model.motor_scale``
+    (default 1) narrows every range about its centre: ``ctrl = mid + motor_scale * y *
+    half``, for bodies whose actuators are too strong for what one wants to see. A model
+    without actuators is refused.
+
+Sensors (``model.sensors``)
+    * ``"joint_velocity"`` (default): the velocity of each actuated joint (the joint of
+      every actuator with a joint transmission, in actuator order, each joint once),
+      ``x = qdot / model.speed`` (rad/s for hinges, m/s for slides; default 10), so that
+      x is of order 1 for joints that swing at a few rad/s;
+    * ``"joint_position"``: the position of each actuated joint, its range mapped onto
+      [-1, 1]: ``x = (q - mid) / half``; a hinge without range is divided by pi
+      (``x = q / pi``, one turn each way is +-1), a slide without range is refused;
+    * ``"actuator_length"``: each actuator's length (``gear * q`` for a joint
+      transmission), its range mapped onto [-1, 1]: the actuator's ``lengthrange`` where
+      MuJoCo has one, else ``gear`` times the joint's range (a hinge without range:
+      ``gear * pi``); anything else is refused;
+    * ``"sensordata"``: every component of the model's own sensors, each divided by its
+      ``cutoff`` where it has one, else unscaled. MuJoCo evaluates sensors at the start of
+      a physics step, so these values are one physics step (``world.timestep``) old;
+    * a list of names: a bare name is one of the model's sensors (all its components,
+      scaled as for ``"sensordata"``); ``joint_velocity:J``, ``joint_position:J`` and
+      ``actuator_length:A`` name one joint or actuator, scaled as above.
+
+    joint_velocity, joint_position and joint transmissions of actuator_length are read
+    from ``data.qvel`` / ``data.qpos``, current at the control step (as the snake's).
+
+Names
+    Elements without a name are named before attaching, so that every one the runner
+    needs can be found: an actuator after the element it drives (``hip_4``; if that is
+    taken ``actuator{i}``), a sensor ``sensor{i}``, a joint ``joint{i}``, a body
+    ``body{i}`` (``i`` counting the elements of that kind in the file, from 0; bodies from 1).
+
+Physics
+    The run sets ``timestep``, ``integrator`` and ``gravity`` (``world.timestep``,
+    ``world.integrator``, ``world.gravity``), whatever the file says; every other option
+    of the model is kept (:data:`MODEL_OPTIONS`: fluid ``density`` and ``viscosity``,
+    ``wind``, solver settings, flags, contact overrides), and the larger of the world's
+    and the model's sizes (``memory``, ``nuser_*``, ...). The compiler settings of the
+    file (angle units, inertia from geoms) apply to its elements; the deprecated
+    ``settotalmass`` is honoured by scaling the masses and densities of the model's geoms
+    and bodies (and checked: every body's mass must equal the file's own compile).
+
+Floor
+    ``model.floor = "auto"`` (default): a model that brings a floor (a plane or height
+    field directly in its world body) keeps it and the world adds none (the
+    ``world.floor_*`` settings then do not apply); a model without one gets the world's
+    floor. ``"world"``: the model's floor is removed and the world's is used. With several
+    agents only the first keeps the model's floor. The model's own skybox is dropped when
+    the world draws one; its lights and cameras are kept (prefixed).
+
+Root
+    The root body is the first body in the model's world body that has joints (else the
+    first body). Its position (``root_x``, ``root_y``, ``root_z``, m) and the vertical
+    component of its z axis (``root_up``: 1 upright, -1 upside down) are the logged
+    observables. A root whose first joint is a free joint makes the model free-floating:
+    scripted ``move_body`` events place it (refused at config time otherwise).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from homeokinesis.config import param, validate
+from homeokinesis.errors import ConfigError, ModelError
+from homeokinesis.robots.base import Robot
+
+SENSOR_CHOICES = ("joint_velocity", "joint_position", "actuator_length", "sensordata")
+#: the forms of an entry of an explicit list of sensors (besides a bare sensor name)
+SENSOR_FORMS = ("joint_velocity:JOINT", "joint_position:JOINT", "actuator_length:ACTUATOR")
+FLOOR_CHOICES = ("auto", "world")
+#: the options the run sets, from its WorldConfig
+RUN_OPTIONS = ("timestep", "integrator", "gravity")
+#: the options kept from the model file
+MODEL_OPTIONS = (
+    "density",
+    "viscosity",
+    "wind",
+    "magnetic",
+    "impratio",
+    "cone",
+    "jacobian",
+    "solver",
+    "iterations",
+    "tolerance",
+    "ls_iterations",
+    "ls_tolerance",
+    "noslip_iterations",
+    "noslip_tolerance",
+    "ccd_iterations",
+    "ccd_tolerance",
+    "sdf_iterations",
+    "sdf_initpoints",
+    "sleep_tolerance",
+    "o_margin",
+    "o_solref",
+    "o_solimp",
+    "o_friction",
+    "disableflags",
+    "enableflags",
+    "disableactuator",
+)
+#: sizes of which the world takes the larger of its own and the model's
+SIZE_FIELDS = (
+    "memory",
+    "nstack",
+    "nuserdata",
+    "nkey",
+    "nuser_body",
+    "nuser_jnt",
+    "nuser_geom",
+    "nuser_site",
+    "nuser_cam",
+    "nuser_tendon",
+    "nuser_actuator",
+    "nuser_sensor",
+)
+
+# as plain ints: MjModel's arrays hold ints, which do not compare equal to the enums
+_JOINT_TRN = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+_FLOOR_GEOMS = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
+_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+_JOINT_TYPES = {0: "free", 1: "ball", 2: "slide", 3: "hinge"}
+_TRN_NAMES = {0: "joint", 1: "joint", 2: "slider-crank", 3: "tendon", 4: "site", 5: "body"}
+_TRN_OBJ = {
+    0: mujoco.mjtObj.mjOBJ_JOINT,
+    1: mujoco.mjtObj.mjOBJ_JOINT,
+    2: mujoco.mjtObj.mjOBJ_SITE,
+    3: mujoco.mjtObj.mjOBJ_TENDON,
+    4: mujoco.mjtObj.mjOBJ_SITE,
+    5: mujoco.mjtObj.mjOBJ_BODY,
+}
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """A model file as the body (``robot = "model"``); validated on construction.
+
+    With a ``path``, construction reads the file, computes its SHA-256 (or checks it
+    against ``sha256`` when that is given, as in a run's config.toml) and resolves the
+    wiring, so that a missing or changed file, a file that is not MJCF, a model without
+    actuators or an unknown sensor is an error before anything runs. The SHA-256 covers
+    the file itself, not files it includes or the meshes and textures it loads.
+    """
+
+    path: str = param("", "the MJCF model file (.xml) of the body; stored as an absolute path")
+    sha256: str = param(
+        "",
+        "SHA-256 of the file, computed when the run is set up; a run whose file no longer "
+        "matches it is refused (resume, --config)",
+    )
+    sensors: str | tuple[str, ...] = param(
+        "joint_velocity",
+        "the sensors: 'joint_velocity' (actuated joints' qdot / speed), 'joint_position' "
+        "(their range onto [-1, 1]), 'actuator_length', 'sensordata' (the model's own "
+        "sensors), or a list of the model's sensor names and joint_velocity:J, "
+        "joint_position:J, actuator_length:A entries",
+    )
+    speed: float = param(
+        10.0,
+        "nominal joint speed: a joint_velocity sensor is qdot / speed (rad/s for hinges, "
+        "m/s for slides), and the motion onset is measured on it",
+        gt=0.0,
+    )
+    motor_scale: float = param(
+        1.0,
+        "share of each actuator's range the motors use: ctrl = mid + motor_scale * y * half "
+        "(1: y = +-1 reaches the ends of the ctrlrange)",
+        gt=0.0,
+        le=1.0,
+    )
+    floor: str = param(
+        "auto",
+        "'auto': keep the model's floor (a plane or height field in its world body) and "
+        "add none, or add the world's if it has none; 'world': replace the model's floor "
+        "by the world's",
+        choices=FLOOR_CHOICES,
+    )
+    start_pos: tuple[float, float] = param(
+        (0.0, 0.0), "where the model's origin is placed in the world (x, y), m"
+    )
+    start_yaw: float = param(0.0, "rotation of the whole model about the vertical, rad")
+
+    def __post_init__(self) -> None:
+        validate(self, context="model")
+        if isinstance(self.sensors, str) and self.sensors not in SENSOR_CHOICES:
+            raise ConfigError(
+                f"model.sensors = {self.sensors!r} is not valid; choose one of: "
+                + ", ".join(repr(c) for c in SENSOR_CHOICES)
+                + ", or a list of names"
+            )
+        if isinstance(self.sensors, tuple) and not self.sensors:
+            raise ConfigError("model.sensors is an empty list; name at least one sensor")
+        if not all(math.isfinite(v) for v in (*self.start_pos, self.start_yaw)):
+            raise ConfigError(
+                f"model.start_pos and start_yaw must be finite, got {self.start_pos} and "
+                f"{self.start_yaw}"
+            )
+        if not self.path:
+            if self.sha256:
+                raise ConfigError("model.sha256 is set but model.path is empty")
+            return
+        path = Path(self.path).expanduser().resolve()
+        object.__setattr__(self, "path", str(path))
+        digest = file_sha256(path)
+        if self.sha256 and self.sha256 != digest:
+            raise ConfigError(
+                f"model.path: {path} has changed since this run was set up: its SHA-256 is "
+                f"now {digest}, the run recorded {self.sha256}; restore the file, or start "
+                f"a new run from it (homeokinesis run {path})"
+            )
+        object.__setattr__(self, "sha256", digest)
+        inspect_model(self)
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 (hex) of an MJCF file that exists and ends in ``.xml``.
+
+    Raises:
+        ConfigError: the file does not exist, is a folder or is not a ``.xml`` file.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"model.path: {path} does not exist")
+    if not path.is_file():
+        raise ConfigError(f"model.path: {path} is not a file")
+    if path.suffix.lower() != ".xml":
+        raise ConfigError(f"model.path: {path} is not an MJCF model file (expected a .xml file)")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+# ---- what the model holds and how it is wired ------------------------------------------
+
+
+@dataclass(frozen=True)
+class Motor:
+    """One motor channel: an actuator of the model."""
+
+    name: str  # actuator name, without prefix
+    transmission: str  # joint, tendon, site, body, slider-crank
+    target: str  # name of the element it drives
+    ctrlrange: tuple[float, float] | None  # None: no ctrlrange, ctrl = y
+    gear: float = 1.0  # the first entry of the actuator's gear
+
+    @property
+    def offset(self) -> float:
+        return 0.0 if self.ctrlrange is None else 0.5 * (self.ctrlrange[0] + self.ctrlrange[1])
+
+    @property
+    def gain(self) -> float:
+        return 1.0 if self.ctrlrange is None else 0.5 * (self.ctrlrange[1] - self.ctrlrange[0])
+
+
+@dataclass(frozen=True)
+class SensorChannel:
+    """One sensor channel: x = (array[index of element] - offset) / scale."""
+
+    name: str  # channel label, e.g. hip_1 or touch[0]
+    source: str  # joint_velocity, joint_position, actuator_length, sensordata
+    array: str  # qvel, qpos, actuator_length, sensordata: the MjData array read
+    obj: str  # joint, actuator or sensor
+    element: str  # that element's name, without prefix
+    component: int  # index within a multi-valued element (sensors), else 0
+    offset: float
+    scale: float
+    rule: str  # the scaling rule, in words
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """An actuated joint: what the generic metrics need."""
+
+    name: str
+    type: str  # hinge or slide
+    range: tuple[float, float] | None  # None: no range
+
+
+@dataclass(frozen=True)
+class ModelInfo:
+    """A model file's wiring and facts, from compiling the file alone."""
+
+    path: str
+    model_name: str
+    motors: tuple[Motor, ...]
+    sensors: tuple[SensorChannel, ...]
+    joints: tuple[JointInfo, ...]  # the actuated hinge and slide joints
+    root_body: str
+    root_joints: tuple[tuple[str, str], ...]  # (name, type) of the root body's joints
+    free_root: bool
+    model_floor: tuple[str, ...]  # the model's floor geoms (names, '' if unnamed)
+    uses_model_floor: bool
+    body_masses: tuple[tuple[str, float], ...]
+    total_mass: float
+    extent: float  # largest distance of a geom's surface from the root body, m
+    model_gravity: tuple[float, float, float]
+    kept_options: tuple[tuple[str, Any], ...]  # the model's options that differ from MuJoCo's
+
+    @property
+    def root_moves(self) -> bool:
+        """True when the root can move horizontally: a free joint or a slide joint."""
+        return any(t in ("free", "slide") for _, t in self.root_joints)
+
+
+def load_spec(path: str | Path) -> mujoco.MjSpec:
+    """Parse the file into a spec, name its unnamed elements and honour settotalmass.
+
+    Raises:
+        ConfigError: the file is not valid MJCF.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            spec = mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:
+        raise ConfigError(f"model.path: {path} is not valid MJCF: {_one_line(exc)}") from None
+    _name_unnamed(spec)
+    _apply_total_mass(spec, path)
+    return spec
+
+
+def _name_unnamed(spec: mujoco.MjSpec) -> None:
+    """Give every unnamed actuator, sensor, joint and body a name (module docstring)."""
+    taken = {a.name for a in spec.actuators if a.name}
+    for i, a in enumerate(spec.actuators):
+        if not a.name:
+            name = a.target if a.target and a.target not in taken else f"actuator{i}"
+            while name in taken:
+                name += "_"
+            a.name = name
+            taken.add(name)
+    taken = {s.name for s in spec.sensors if s.name}
+    for i, s in enumerate(spec.sensors):
+        if not s.name:
+            name = f"sensor{i}"
+            while name in taken:
+                name += "_"
+            s.name = name
+            taken.add(name)
+    taken = {j.name for j in spec.joints if j.name}
+    for i, j in enumerate(spec.joints):
+        if not j.name:
+            name = f"joint{i}"
+            while name in taken:
+                name += "_"
+            j.name = name
+            taken.add(name)
+    bodies = [b for b in spec.bodies if b.name != "world"]
+    taken = {b.name for b in bodies if b.name}
+    for i, b in enumerate(bodies):
+        if not b.name:
+            name = f"body{i + 1}"
+            while name in taken:
+                name += "_"
+            b.name = name
+            taken.add(name)
+
+
+def _compile_alone(spec: mujoco.MjSpec, path: str | Path) -> mujoco.MjModel:
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return spec.compile()
+    except ValueError as exc:
+        raise ConfigError(f"model.path: MuJoCo cannot compile {path}: {_one_line(exc)}") from None
+
+
+def _apply_total_mass(spec: mujoco.MjSpec, path: str | Path) -> None:
+    """Replace the deprecated compiler settotalmass by scaled masses and densities.
+
+    Attaching ignores the child's settotalmass (a whole-model setting), so the masses it
+    asks for are written into the geoms and bodies: mass and inertia scale with density.
+    """
+    total = spec.compiler.settotalmass
+    if not total > 0:
+        return
+    spec.compiler.settotalmass = -1.0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        probe = mujoco.MjSpec.from_file(str(path))
+    probe.compiler.settotalmass = -1.0
+    model = _compile_alone(probe, path)
+    now = float(model.body_mass.sum())
+    if not now > 0:
+        return
+    k = total / now
+    for g in spec.geoms:
+        if math.isnan(g.mass):
+            g.density = g.density * k
+        else:
+            g.mass = g.mass * k
+    for b in spec.bodies:
+        if b.name != "world" and b.explicitinertial:
+            b.mass = b.mass * k
+            b.inertia = [v * k for v in b.inertia]
+            b.fullinertia = [v * k for v in b.fullinertia]
+
+
+@functools.lru_cache(maxsize=64)
+def inspect_model(config: ModelConfig) -> ModelInfo:
+    """Compile ``config.path`` alone and resolve its wiring (cached per config).
+
+    Raises:
+        ConfigError: the file is not MJCF or does not compile, the model has no
+            actuators, or ``config.sensors`` names something the model lacks or cannot
+            be scaled; the message names the problem and the valid choices.
+    """
+    path = config.path
+    spec = load_spec(path)
+    m = _compile_alone(spec, path)
+    if m.nu == 0:
+        joints = [m.joint(j).name or "(unnamed)" for j in range(m.njnt)]
+        raise ConfigError(
+            f"model.path: {path} has no actuators: the controller needs at least one to drive "
+            f"(the model has {m.njnt} joints: {', '.join(joints) or 'none'})"
+        )
+    motors = []
+    for i in range(m.nu):
+        trn = int(m.actuator_trntype[i])
+        target_id = int(m.actuator_trnid[i, 0])
+        target = (mujoco.mj_id2name(m, _TRN_OBJ[trn], target_id) or "") if target_id >= 0 else ""
+        limited = bool(m.actuator_ctrllimited[i])
+        lo, hi = (float(v) for v in m.actuator_ctrlrange[i])
+        motors.append(
+            Motor(
+                name=m.actuator(i).name,
+                transmission=_TRN_NAMES.get(trn, str(trn)),
+                target=target,
+                ctrlrange=(lo, hi) if limited else None,
+                gear=float(m.actuator_gear[i, 0]),
+            )
+        )
+    sensors = tuple(_sensor_channels(m, config, path))
+    joints = []
+    for jid in _actuated_joints(m):
+        lo, hi = (float(v) for v in m.jnt_range[jid])
+        joints.append(
+            JointInfo(
+                name=m.joint(jid).name,
+                type=_JOINT_TYPES[int(m.jnt_type[jid])],
+                range=(lo, hi) if m.jnt_limited[jid] else None,
+            )
+        )
+    tops = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
+    if not tops:
+        raise ConfigError(f"model.path: {path} has no bodies")
+    moving = [b for b in tops if m.body_jntnum[b] > 0]
+    root = moving[0] if moving else tops[0]
+    adr, num = int(m.body_jntadr[root]), int(m.body_jntnum[root])
+    root_joints = tuple(
+        (m.joint(j).name, _JOINT_TYPES[int(m.jnt_type[j])]) for j in range(adr, adr + num)
+    )
+    floor = tuple(
+        m.geom(g).name
+        for g in range(m.ngeom)
+        if m.geom_bodyid[g] == 0 and int(m.geom_type[g]) in _FLOOR_GEOMS
+    )
+    data = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, data)
+    own = m.geom_bodyid > 0
+    if own.any():
+        d = np.linalg.norm(data.geom_xpos[own] - data.xpos[root], axis=1) + m.geom_rbound[own]
+        extent = float(d.max())
+    else:
+        extent = 1.0
+    defaults = mujoco.MjModel.from_xml_string("<mujoco/>").opt
+    kept = []
+    for name in MODEL_OPTIONS:
+        ours, theirs = getattr(m.opt, name), getattr(defaults, name)
+        if not np.array_equal(np.asarray(ours), np.asarray(theirs)):
+            value = np.asarray(ours)
+            kept.append((name, value.tolist() if value.ndim else value.item()))
+    return ModelInfo(
+        path=path,
+        model_name=spec.modelname,
+        motors=tuple(motors),
+        sensors=sensors,
+        joints=tuple(joints),
+        root_body=m.body(root).name,
+        root_joints=root_joints,
+        free_root=bool(num) and root_joints[0][1] == "free",
+        model_floor=floor,
+        uses_model_floor=config.floor == "auto" and bool(floor),
+        body_masses=tuple((m.body(b).name, float(m.body_mass[b])) for b in range(1, m.nbody)),
+        total_mass=float(m.body_mass.sum()),
+        extent=extent,
+        model_gravity=tuple(float(v) for v in m.opt.gravity),
+        kept_options=tuple(kept),
+    )
+
+
+def _actuated_joints(m: mujoco.MjModel) -> list[int]:
+    """Ids of the hinge and slide joints that actuators drive, in actuator order, once."""
+    out: list[int] = []
+    for i in range(m.nu):
+        if int(m.actuator_trntype[i]) in _JOINT_TRN:
+            j = int(m.actuator_trnid[i, 0])
+            if int(m.jnt_type[j]) in (_HINGE, _SLIDE) and j not in out:
+                out.append(j)
+    return out
+
+
+def _valid_names(m: mujoco.MjModel) -> str:
+    sens = [m.sensor(i).name for i in range(m.nsensor)]
+    joints = [m.joint(j).name for j in range(m.njnt) if int(m.jnt_type[j]) in (_HINGE, _SLIDE)]
+    acts = [m.actuator(i).name for i in range(m.nu)]
+    return (
+        f"valid: one of {', '.join(SENSOR_CHOICES)}, or a list of the model's sensors "
+        f"[{', '.join(sens) or 'none'}] and {', '.join(SENSOR_FORMS)} entries "
+        f"(joints: {', '.join(joints) or 'none'}; actuators: {', '.join(acts)})"
+    )
+
+
+def _joint_velocity(m: mujoco.MjModel, j: int, speed: float, path: str) -> SensorChannel:
+    name = m.joint(j).name
+    if int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
+        raise ConfigError(
+            f"model.sensors: joint {name} of {path} is a "
+            f"{_JOINT_TYPES[int(m.jnt_type[j])]} joint; joint_velocity senses hinge and slide "
+            "joints only"
+        )
+    unit = "rad/s" if int(m.jnt_type[j]) == _HINGE else "m/s"
+    return SensorChannel(
+        name, "joint_velocity", "qvel", "joint", name, 0, 0.0, speed, f"qdot / {speed:g} {unit}"
+    )
+
+
+def _joint_position(m: mujoco.MjModel, j: int, path: str) -> SensorChannel:
+    name = m.joint(j).name
+    kind = int(m.jnt_type[j])
+    if kind not in (_HINGE, _SLIDE):
+        raise ConfigError(
+            f"model.sensors: joint {name} of {path} is a {_JOINT_TYPES[kind]} joint; "
+            "joint_position senses hinge and slide joints only"
+        )
+    if m.jnt_limited[j]:
+        lo, hi = (float(v) for v in m.jnt_range[j])
+        mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        rule = f"(q - {mid:.4g}) / {half:.4g}: range [{lo:.4g}, {hi:.4g}] onto [-1, 1]"
+        return SensorChannel(name, "joint_position", "qpos", "joint", name, 0, mid, half, rule)
+    if kind == _SLIDE:
+        raise ConfigError(
+            f"model.sensors: slide joint {name} of {path} has no range, so joint_position "
+            "cannot scale it; give it a range in the model, or sense it with joint_velocity"
+        )
+    return SensorChannel(
+        name, "joint_position", "qpos", "joint", name, 0, 0.0, math.pi, "q / pi: no range"
+    )
+
+
+def _actuator_length(m: mujoco.MjModel, i: int, path: str) -> SensorChannel:
+    name = m.actuator(i).name
+    gear = float(m.actuator_gear[i, 0])
+    lr = m.actuator_lengthrange[i]
+    trn_joint = int(m.actuator_trntype[i]) in _JOINT_TRN
+    j = int(m.actuator_trnid[i, 0])
+    if lr[1] > lr[0]:
+        lo, hi = float(lr[0]), float(lr[1])
+        rule = f"lengthrange [{lo:.4g}, {hi:.4g}] onto [-1, 1]"
+    elif trn_joint and int(m.jnt_type[j]) in (_HINGE, _SLIDE) and m.jnt_limited[j]:
+        lo, hi = sorted(gear * float(v) for v in m.jnt_range[j])
+        rule = f"gear {gear:g} x joint range: [{lo:.4g}, {hi:.4g}] onto [-1, 1]"
+    elif trn_joint and int(m.jnt_type[j]) == _HINGE:
+        lo, hi = -abs(gear) * math.pi, abs(gear) * math.pi
+        rule = f"(gear {gear:g} x q) / ({abs(gear):g} pi): joint without range"
+    else:
+        raise ConfigError(
+            f"model.sensors: actuator {name} of {path} has no lengthrange and no joint range "
+            "to scale its length by; sense it another way (joint_velocity, sensordata)"
+        )
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    if trn_joint and int(m.jnt_type[j]) in (_HINGE, _SLIDE) and gear != 0:
+        # gear * q, read from qpos (current), as (q - mid / gear) / (half / gear)
+        return SensorChannel(
+            name,
+            "actuator_length",
+            "qpos",
+            "joint",
+            m.joint(j).name,
+            0,
+            mid / gear,
+            half / gear,
+            rule,
+        )
+    return SensorChannel(
+        name,
+        "actuator_length",
+        "actuator_length",
+        "actuator",
+        name,
+        0,
+        mid,
+        half,
+        rule + " (one physics step old)",
+    )
+
+
+def _model_sensor(m: mujoco.MjModel, s: int) -> list[SensorChannel]:
+    name = m.sensor(s).name
+    dim = int(m.sensor_dim[s])
+    cutoff = float(m.sensor_cutoff[s])
+    scale = cutoff if cutoff > 0 else 1.0
+    rule = f"value / cutoff {cutoff:g}" if cutoff > 0 else "unscaled (no cutoff)"
+    rule += " (one physics step old)"
+    return [
+        SensorChannel(
+            name if dim == 1 else f"{name}[{k}]",
+            "sensordata",
+            "sensordata",
+            "sensor",
+            name,
+            k,
+            0.0,
+            scale,
+            rule,
+        )
+        for k in range(dim)
+    ]
+
+
+def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[SensorChannel]:
+    choice = config.sensors
+    if choice in ("joint_velocity", "joint_position"):
+        for i in range(m.nu):
+            if int(m.actuator_trntype[i]) not in _JOINT_TRN:
+                trn = _TRN_NAMES.get(int(m.actuator_trntype[i]), "?")
+                raise ConfigError(
+                    f"model.sensors = {choice!r} senses the actuated joints, but actuator "
+                    f"{m.actuator(i).name} of {path} drives a {trn}; choose 'actuator_length', "
+                    "'sensordata' or a list of names"
+                )
+        joints = _actuated_joints(m)
+        if choice == "joint_velocity":
+            return [_joint_velocity(m, j, config.speed, path) for j in joints]
+        return [_joint_position(m, j, path) for j in joints]
+    if choice == "actuator_length":
+        return [_actuator_length(m, i, path) for i in range(m.nu)]
+    if choice == "sensordata":
+        if m.nsensor == 0:
+            raise ConfigError(
+                f"model.sensors = 'sensordata', but {path} has no sensors of its own; choose "
+                "one of: 'joint_velocity', 'joint_position', 'actuator_length'"
+            )
+        return [c for s in range(m.nsensor) for c in _model_sensor(m, s)]
+    out: list[SensorChannel] = []
+    for entry in choice:
+        kind, sep, name = entry.partition(":")
+        if not sep:
+            s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, entry)
+            if s < 0:
+                raise ConfigError(
+                    f"model.sensors: {path} has no sensor {entry!r}; {_valid_names(m)}"
+                )
+            out += _model_sensor(m, s)
+        elif kind in ("joint_velocity", "joint_position"):
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            if j < 0:
+                raise ConfigError(f"model.sensors: {path} has no joint {name!r}; {_valid_names(m)}")
+            if kind == "joint_velocity":
+                out.append(_joint_velocity(m, j, config.speed, path))
+            else:
+                out.append(_joint_position(m, j, path))
+        elif kind == "actuator_length":
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+            if i < 0:
+                raise ConfigError(
+                    f"model.sensors: {path} has no actuator {name!r}; {_valid_names(m)}"
+                )
+            out.append(_actuator_length(m, i, path))
+        else:
+            raise ConfigError(f"model.sensors: {entry!r} is not a valid entry; {_valid_names(m)}")
+    return out
+
+
+def describe_wiring(config: ModelConfig) -> list[str]:
+    """Lines saying what a run of ``config`` wires and keeps (``homeokinesis list --model``)."""
+    info = inspect_model(config)
+    lines = [f"model {info.path} ({info.model_name or 'unnamed'}), sha256 {config.sha256}"]
+    scale = "" if config.motor_scale == 1 else f" (x model.motor_scale {config.motor_scale:g})"
+    lines.append(f"motors ({len(info.motors)}): y in [-1, 1] onto each actuator's ctrlrange{scale}")
+    for i, mo in enumerate(info.motors):
+        rng = (
+            "none (ctrl = y, raw [-1, 1])"
+            if mo.ctrlrange is None
+            else f"[{mo.ctrlrange[0]:g}, {mo.ctrlrange[1]:g}]"
+        )
+        lines.append(
+            f"  y{i:<3} {mo.name:<20} {mo.transmission} {mo.target:<20} ctrlrange {rng}"
+            f"{'' if mo.gear == 1 else f', gear {mo.gear:g}'}"
+        )
+    lines.append(f"sensors ({len(info.sensors)}, model.sensors = {config.sensors!r}):")
+    for i, s in enumerate(info.sensors):
+        what = f"{s.source} of {s.obj} {s.element}"
+        lines.append(f"  x{i:<3} {s.name:<20} {what:<36} scale: {s.rule}")
+    root = ", ".join(f"{n} ({t})" for n, t in info.root_joints) or "no joints"
+    lines.append(
+        f"root body: {info.root_body}, joints: {root}; "
+        + (
+            "free-floating (move_body events work)"
+            if info.free_root
+            else "not free-floating (move_body events are refused)"
+        )
+    )
+    if info.uses_model_floor:
+        names = ", ".join(n or "(unnamed)" for n in info.model_floor)
+        lines.append(f"floor: the model's ({names}); the world.floor_* settings do not apply")
+    elif info.model_floor:
+        lines.append("floor: the world's (model.floor = 'world' removes the model's)")
+    else:
+        lines.append("floor: the world's (the model has none)")
+    lines.append(
+        f"mass {info.total_mass:.4g} kg in {len(info.body_masses)} bodies; the run sets "
+        f"timestep, integrator and gravity (the file's gravity: {list(info.model_gravity)})"
+    )
+    if info.kept_options:
+        kept = ", ".join(f"{k}={v}" for k, v in info.kept_options)
+        lines.append(f"kept from the file's options: {kept}")
+    return lines
+
+
+# ---- the robot ---------------------------------------------------------------------------
+
+
+class ModelFile(Robot):
+    """The body of a model file, wired as the module docstring says.
+
+    Args:
+        config: the model file and its wiring settings.
+        prefix: the agent's name; every element of the model is named ``{prefix}/{name}``.
+        keep_floor: whether this copy keeps the model's floor (``model.floor = "auto"``);
+            with several agents only the first does.
+
+    Attributes:
+        info: the model's wiring and facts (:func:`inspect_model`).
+        joint_names: the actuator names, in motor order.
+        segment_body_ids: ids of every body of the model, set by :meth:`bind`.
+        root_body_id: id of the root body, set by :meth:`bind`.
+        qpos_slice, qvel_slice: the model's entries of ``data.qpos`` and ``data.qvel``
+            (the root's free joint first, if it has one), set by :meth:`bind`.
+    """
+
+    observable_names = ("root_x", "root_y", "root_z", "root_up")
+
+    def __init__(
+        self, config: ModelConfig, *, prefix: str = "body0", keep_floor: bool = True
+    ) -> None:
+        if not prefix or "/" in prefix:
+            raise ConfigError(f"prefix must be a non-empty name without '/', got {prefix!r}")
+        if not config.path:
+            raise ConfigError("robot 'model' needs model.path, the MJCF file of the body")
+        self.config = config
+        self.prefix = prefix
+        self.keep_floor = keep_floor
+        self.info = inspect_model(config)
+        self.joint_names = tuple(mo.name for mo in self.info.motors)
+        self.n_motors = len(self.info.motors)
+        self.n_sensors = len(self.info.sensors)
+        self.provides_floor = keep_floor and self.info.uses_model_floor
+        self.segment_body_ids: np.ndarray | None = None
+        self.root_body_id: int | None = None
+        self.qpos_slice: slice | None = None
+        self.qvel_slice: slice | None = None
+        self._data: mujoco.MjData | None = None
+        self._model: mujoco.MjModel | None = None
+        self._motor_offset = np.array([mo.offset for mo in self.info.motors])
+        self._motor_gain = np.array([mo.gain for mo in self.info.motors]) * config.motor_scale
+        self._motor_tmp = np.empty(self.n_motors)
+        self._sensor_tmp = np.empty(self.n_sensors)
+
+    def _name(self, local: str) -> str:
+        return f"{self.prefix}/{local}"
+
+    def attach(self, spec: mujoco.MjSpec) -> None:
+        """Attach the model file to ``spec`` under a frame at ``start_pos``, ``start_yaw``."""
+        cfg = self.config
+        digest = file_sha256(cfg.path)
+        if digest != cfg.sha256:
+            raise ConfigError(
+                f"model file {cfg.path} changed while the run was set up (SHA-256 {digest}, "
+                f"expected {cfg.sha256})"
+            )
+        child = load_spec(cfg.path)
+        if not self.provides_floor:
+            for g in list(child.worldbody.geoms):
+                if int(g.type) in _FLOOR_GEOMS:
+                    child.delete(g)
+        if any(t.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX for t in spec.textures):
+            for t in list(child.textures):
+                if t.type == mujoco.mjtTexture.mjTEXTURE_SKYBOX:
+                    child.delete(t)
+        for name in RUN_OPTIONS:
+            setattr(child.option, name, _copy(getattr(spec.option, name)))
+        for name in MODEL_OPTIONS:
+            setattr(spec.option, name, _copy(getattr(child.option, name)))
+        for name in SIZE_FIELDS:
+            setattr(spec, name, max(getattr(spec, name), getattr(child, name)))
+        yaw = cfg.start_yaw
+        frame = spec.worldbody.add_frame(
+            pos=[cfg.start_pos[0], cfg.start_pos[1], 0.0],
+            quat=[math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)],
+        )
+        spec.attach(child, prefix=f"{self.prefix}/", frame=frame)
+
+    def bind(self, model: mujoco.MjModel) -> None:
+        """Resolve the model's names in the world ``model``; check its masses.
+
+        Raises:
+            ModelError: an element is missing, the model's joints are not contiguous in
+                qpos, or a body's mass differs from the file's own compile.
+        """
+        info = self.info
+
+        def one(obj: mujoco.mjtObj, local: str) -> int:
+            i = mujoco.mj_name2id(model, obj, self._name(local))
+            if i < 0:
+                raise ModelError(f"model {self.prefix!r}: the world lacks {obj.name} {local!r}")
+            return i
+
+        bodies = np.array([one(mujoco.mjtObj.mjOBJ_BODY, n) for n, _ in info.body_masses])
+        for (name, mass), b in zip(info.body_masses, bodies):
+            if not math.isclose(model.body_mass[b], mass, rel_tol=1e-9, abs_tol=1e-12):
+                raise ModelError(
+                    f"model {self.prefix!r}: body {name} weighs {model.body_mass[b]:.6g} kg in "
+                    f"the world but {mass:.6g} kg in {info.path} alone"
+                )
+        self.segment_body_ids = bodies
+        self.root_body_id = one(mujoco.mjtObj.mjOBJ_BODY, info.root_body)
+        acts = np.array([one(mujoco.mjtObj.mjOBJ_ACTUATOR, mo.name) for mo in info.motors])
+        self._ctrl_index = acts
+        self._ctrl_slice = _as_slice(acts)
+        groups: dict[str, list[tuple[int, int, float, float]]] = {}
+        for k, s in enumerate(info.sensors):
+            if s.array in ("qpos", "qvel"):
+                j = one(mujoco.mjtObj.mjOBJ_JOINT, s.element)
+                idx = model.jnt_qposadr[j] if s.array == "qpos" else model.jnt_dofadr[j]
+            elif s.array == "actuator_length":
+                idx = one(mujoco.mjtObj.mjOBJ_ACTUATOR, s.element)
+            else:
+                idx = model.sensor_adr[one(mujoco.mjtObj.mjOBJ_SENSOR, s.element)] + s.component
+            groups.setdefault(s.array, []).append((k, int(idx), s.offset, s.scale))
+        self._groups = [
+            (
+                array,
+                np.array([g[0] for g in rows]),
+                np.array([g[1] for g in rows]),
+                np.array([g[2] for g in rows]),
+                np.array([g[3] for g in rows]),
+            )
+            for array, rows in groups.items()
+        ]
+        joints = [j for j in range(model.njnt) if model.joint(j).name.startswith(f"{self.prefix}/")]
+        self.joint_qpos_adr = {
+            model.joint(j).name[len(self.prefix) + 1 :]: int(model.jnt_qposadr[j]) for j in joints
+        }
+        if joints:
+            nq = {0: 7, 1: 4, 2: 1, 3: 1}
+            nv = {0: 6, 1: 3, 2: 1, 3: 1}
+            q0 = min(int(model.jnt_qposadr[j]) for j in joints)
+            v0 = min(int(model.jnt_dofadr[j]) for j in joints)
+            qn = sum(nq[int(model.jnt_type[j])] for j in joints)
+            vn = sum(nv[int(model.jnt_type[j])] for j in joints)
+            self.qpos_slice, self.qvel_slice = slice(q0, q0 + qn), slice(v0, v0 + vn)
+            last = max(joints, key=lambda j: model.jnt_qposadr[j])
+            if model.jnt_qposadr[last] + nq[int(model.jnt_type[last])] != q0 + qn:
+                raise ModelError(f"model {self.prefix!r}: its qpos entries are not contiguous")
+        else:
+            self.qpos_slice = self.qvel_slice = slice(0, 0)
+        self._model = model
+        self._data = None
+
+    def _views(self, data: mujoco.MjData) -> None:
+        # MjData arrays never move: views made once serve every later step
+        self._data = data
+        self._ctrl = data.ctrl[self._ctrl_slice] if self._ctrl_slice is not None else None
+        self._read = [
+            (getattr(data, array), out, idx, off, scale)
+            for array, out, idx, off, scale in self._groups
+        ]
+        self._single = len(self._read) == 1 and np.array_equal(
+            self._read[0][1], np.arange(self.n_sensors)
+        )
+        self._root_pos = data.xpos[self.root_body_id]
+        self._root_mat = data.xmat[self.root_body_id]
+
+    def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write ``out: (n_sensors,)``: x = (value - offset) / scale per channel."""
+        if data is not self._data:
+            self._views(data)
+        if self._single:
+            src, _, idx, off, scale = self._read[0]
+            tmp = self._sensor_tmp
+            np.take(src, idx, out=tmp)
+            np.subtract(tmp, off, out=tmp)
+            np.divide(tmp, scale, out=out)
+            return
+        for src, pos, idx, off, scale in self._read:
+            out[pos] = (src[idx] - off) / scale
+
+    def write_motors(self, data: mujoco.MjData, y: np.ndarray) -> None:
+        """Set ``ctrl = mid + y * half`` of each actuator's ctrlrange (raw y without one)."""
+        if data is not self._data:
+            self._views(data)
+        tmp = self._motor_tmp
+        np.multiply(y, self._motor_gain, out=tmp)
+        if self._ctrl is not None:
+            np.add(tmp, self._motor_offset, out=self._ctrl)
+        else:
+            data.ctrl[self._ctrl_index] = tmp + self._motor_offset
+
+    def linear_io(self, data: mujoco.MjData) -> tuple[np.ndarray, float, np.ndarray, float] | None:
+        """(src, divisor, ctrl, gain) where the wiring is x = src / divisor, ctrl = y * gain
+        on contiguous entries of ``data.qvel`` or ``data.qpos`` (e.g. joint_velocity
+        sensors of joints in dof order, every ctrlrange [-g, g]); otherwise None."""
+        if data is not self._data:
+            self._views(data)
+        if not self._single or self._ctrl is None:
+            return None
+        src, _, idx, off, scale = self._read[0]
+        if src is not data.qvel and src is not data.qpos:
+            return None
+        contiguous = np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx)))
+        if not (contiguous and (off == 0).all() and (scale == scale[0]).all()):
+            return None
+        if not (
+            (self._motor_offset == 0).all() and (self._motor_gain == self._motor_gain[0]).all()
+        ):
+            return None
+        view = src[int(idx[0]) : int(idx[0]) + len(idx)]
+        return view, float(scale[0]), self._ctrl, float(self._motor_gain[0])
+
+    def observe_raw(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write ``root_x, root_y, root_z`` (m) and ``root_up`` (needs current kinematics)."""
+        if data is not self._data:
+            self._views(data)
+        out[:3] = self._root_pos
+        out[3] = self._root_mat[8]
+
+    def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
+        """Write the observables, ``out: (4,)``."""
+        self.observe_raw(data, out)
+
+    def centre(self, data: mujoco.MjData) -> np.ndarray:
+        """The root body's position, (3,) m: what a scripted move places."""
+        return data.xpos[self.root_body_id].copy()
+
+    def characterize(self, world: Any = None) -> dict:
+        """The wiring, for meta.json (the generic metrics read the joints from it)."""
+        info = self.info
+        return {
+            "model_path": info.path,
+            "model_sha256": self.config.sha256,
+            "sensors_choice": (
+                self.config.sensors
+                if isinstance(self.config.sensors, str)
+                else list(self.config.sensors)
+            ),
+            "speed": self.config.speed,
+            "free_root": info.free_root,
+            "root_moves": info.root_moves,
+            "root_body": info.root_body,
+            "root_joints": [list(j) for j in info.root_joints],
+            "floor": "model" if self.provides_floor else "world",
+            "motors": [
+                {
+                    "name": mo.name,
+                    "transmission": mo.transmission,
+                    "target": mo.target,
+                    "ctrlrange": None if mo.ctrlrange is None else list(mo.ctrlrange),
+                }
+                for mo in info.motors
+            ],
+            "sensors": [
+                {
+                    "name": s.name,
+                    "source": s.source,
+                    "element": s.element,
+                    "offset": s.offset,
+                    "scale": s.scale,
+                    "rule": s.rule,
+                }
+                for s in info.sensors
+            ],
+            "joints": [
+                {
+                    "name": j.name,
+                    "type": j.type,
+                    "range": None if j.range is None else list(j.range),
+                    "qpos_column": f"qpos{self.joint_qpos_adr[j.name]}",
+                }
+                for j in info.joints
+            ],
+            "kept_options": {k: v for k, v in info.kept_options},
+        }
+
+
+def _copy(value: Any) -> Any:
+    return value.copy() if isinstance(value, np.ndarray) else value
+
+
+def _as_slice(indices: np.ndarray) -> slice | None:
+    start = int(indices[0])
+    if np.array_equal(indices, np.arange(start, start + len(indices))):
+        return slice(start, start + len(indices))
+    return None
