@@ -5,10 +5,32 @@ blocks laid out by :func:`lpz_layout` or :func:`deprl_layout`), ``ist`` (int64: 
 dimensions, counters and the block offsets, written once in Python) and ``par`` (float64
 settings). The kernel reads every offset from ``ist``; it never recomputes the layout.
 
-The arithmetic is that of :mod:`.rule` (same formulas, same order of operations), written
-as flat loops; the tests check the two against each other and against the LpzRobots
-golden trajectories. The equations are in :mod:`.rule` and in the docstring of
-:mod:`.controller`.
+The arithmetic is that of :mod:`.rule` (same formulas, same order of operations, so the
+same bits), written as flat loops; the tests check the two against each other and
+against the LpzRobots golden trajectories. The equations are in :mod:`.rule` and in the
+docstring of :mod:`.controller`. DEP-RL's buffer is kept as the differences of its
+entries (each computed once, when its entry arrives), since chi and v are differences.
+
+How it is compiled, each point measured at n = m = 5 (a step costs ~0.3 us, a third of
+it the five tanh):
+
+- One function, :func:`_step`, with the arrays borrowed (:func:`_borrow`) by the inlined
+  :func:`step_one`. numba keeps a reference to every array argument of a function, an
+  atomic increment and decrement (~6 ns each), unless LLVM can remove them, which it
+  does not in a function this long or around a call. Borrowed, a caller's loop over
+  rows (``batch_step``) does not count references to its row views either.
+- ``buf`` is indexed directly, never through a view (a slice or a reshape costs a
+  struct and a reference per view), with unsigned (uint64) indices: numba wraps a
+  negative signed index around, a select per access that also keeps LLVM from
+  vectorising the small loops.
+- A block written by one loop is read back by loops over the same ranges (whole rows),
+  or one entry at a time: LLVM vectorises some of these loops, and a vector load of
+  entries that were stored one by one, or by two vector stores, waits for the stores to
+  complete (a failed store forwarding, ~15 cycles).
+- The finiteness of a learning step is settled by the sums of squares that the stats
+  need anyway; entry by entry only if a sum is not finite.
+- error_model="numpy": a division by zero gives Inf or NaN (a learning step then
+  rejected as non-finite), not a Python exception, and no test per division.
 """
 
 from __future__ import annotations
@@ -17,6 +39,8 @@ import math
 
 import numba as nb
 import numpy as np
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from homeokinesis.controllers.base import NONFINITE_INPUT, OK, SKIPPED_INPUT, make_layout
 
@@ -71,6 +95,7 @@ OFFSET_SLOTS = {
     "normmot": O_NORMMOT,
     "x_smooth": O_XS,
     "X": O_XR,
+    "dX": O_XR,  # deprl: in the slot of lpzrobots' X
     "Y": O_YR,
     "y": O_Y,
     "y_prev": O_YPREV,
@@ -129,13 +154,13 @@ def lpz_layout(n: int, m: int) -> dict[str, tuple[int, int]]:
             ("y", m),  # the last output (held on a skipped input)
             ("stats", len(LPZ_STATS)),
             ("chi", n),
-            ("v", n),
+            ("v", n),  # unused (kept: the layout of saved states)
             ("mu", m),
             ("C_update_new", m * n),
             ("C_new", m * n),
             ("h_new", m),
             ("normmot_new", m),
-            ("row", m),
+            ("row", m),  # unused (kept: the layout of saved states)
             ("dA", n * m),
         ]
     )
@@ -149,13 +174,13 @@ def deprl_layout(n: int, m: int, buffer_size: int) -> dict[str, tuple[int, int]]
             ("C_update", m * n),
             ("h", m),
             ("M", m * n),
-            ("x_smooth", m),
-            ("X", buffer_size * m),  # the deque of smoothed sensors, slot t mod size
+            ("x_smooth", m),  # the newest entry b[-1] of the buffer
+            # the buffer as its differences b[k] - b[k-1] (each computed once), slot t mod
+            # size (the oldest one, whose b[k-1] is gone, is never read)
+            ("dX", buffer_size * m),
             ("y", m),  # the last output (held on a skipped input)
             ("y_prev", m),  # the motors of the last step (set_sent_motors overwrites it)
             ("stats", len(DEPRL_STATS)),
-            ("chi", m),
-            ("v", m),
             ("C_update_new", m * n),
             ("C_new", m * n),
             ("h_new", m),
@@ -171,7 +196,38 @@ def write_layout(ist: np.ndarray, layout: dict[str, tuple[int, int]]) -> None:
             ist[OFFSET_SLOTS[name]] = off
 
 
-@nb.njit(cache=True, inline="always")
+JIT = {"cache": True, "boundscheck": False, "error_model": "numpy"}
+U = nb.uint64  # indices and offsets; their constants (a literal int would make an int64)
+U0 = np.uint64(0)
+U1 = np.uint64(1)
+U2 = np.uint64(2)
+U3 = np.uint64(3)
+U4 = np.uint64(4)
+
+
+@intrinsic
+def _borrow(typingctx, arr):
+    """arr as a view without a reference count (meminfo and parent NULL): for the
+    arguments of a compiled function, which its caller holds for the whole call. The
+    view must not outlive the call."""
+    sig = arr(arr)
+
+    def codegen(context, builder, signature, args):
+        src = context.make_array(arr)(context, builder, value=args[0])
+        out = context.make_array(arr)(context, builder)
+        out.meminfo = cgutils.get_null_value(out.meminfo.type)
+        out.parent = cgutils.get_null_value(out.parent.type)
+        out.nitems = src.nitems
+        out.itemsize = src.itemsize
+        out.data = src.data
+        out.shape = src.shape
+        out.strides = src.strides
+        return out._getvalue()
+
+    return sig, codegen
+
+
+@nb.njit(inline="always", **JIT)
 def _clip(v: float, c: float) -> float:
     if v > c:
         return c
@@ -180,7 +236,7 @@ def _clip(v: float, c: float) -> float:
     return v
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(inline="always", **JIT)
 def _slot(index: int) -> int:
     """LpzRobots' ring index: a negative index reads slot 0, others wrap mod 150."""
     if index < 0:
@@ -192,457 +248,454 @@ TINY = 2.2250738585072014e-308
 """The smallest normal float64; what is smaller in magnitude is stored as 0."""
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(inline="always", **JIT)
 def _ftz(v: float) -> float:
     """v, or 0 for a subnormal v: decaying state (C_update, h under a constant input)
     would otherwise end in subnormals that are never left and slow every step ~10x."""
-    return 0.0 if -TINY < v < TINY else v
+    return 0.0 if abs(v) < TINY else v
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(inline="always", **JIT)
 def _wrap(index: int, size: int) -> int:
     """index mod size for -size <= index < size (no integer division)."""
     return index + size if index < 0 else index
 
 
-@nb.njit(cache=True)
-def _all_finite(x) -> bool:
+@nb.njit(**JIT)
+def _step(buf, ist, par, x, y_out, learn) -> int:
+    """:func:`step_one` on borrowed arrays."""
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
-            return False
-    return True
-
-
-@nb.njit(cache=True, inline="always")
-def _finite_range(buf, off, size) -> bool:
-    for r in range(off, off + size):
-        if not math.isfinite(buf[r]):
-            return False
-    return True
-
-
-@nb.njit(cache=True, inline="always")
-def _norm(buf, off, size) -> float:
-    """Euclidean norm of buf[off:off+size] (for the stats: four partial sums)."""
-    s0 = s1 = s2 = s3 = 0.0
-    end4 = off + size - size % 4
-    for r in range(off, end4, 4):
-        s0 += buf[r] * buf[r]
-        s1 += buf[r + 1] * buf[r + 1]
-        s2 += buf[r + 2] * buf[r + 2]
-        s3 += buf[r + 3] * buf[r + 3]
-    for r in range(end4, off + size):
-        s0 += buf[r] * buf[r]
-    return math.sqrt((s0 + s1) + (s2 + s3))
-
-
-@nb.njit(cache=True, inline="always")
-def _matvec(buf, oM, ld, ox, rows, cols, oout) -> None:
-    """out[k] = sum_j M[k, j] x[j] over j < cols (row stride ld), each sum in the order
-    of j as a plain product does; four rows at a time for independent chains."""
-    k = 0
-    while k + 4 <= rows:
-        a0 = a1 = a2 = a3 = 0.0
-        r0 = oM + k * ld
-        r1 = r0 + ld
-        r2 = r1 + ld
-        r3 = r2 + ld
-        for j in range(cols):
-            xj = buf[ox + j]
-            a0 += buf[r0 + j] * xj
-            a1 += buf[r1 + j] * xj
-            a2 += buf[r2 + j] * xj
-            a3 += buf[r3 + j] * xj
-        buf[oout + k] = a0
-        buf[oout + k + 1] = a1
-        buf[oout + k + 2] = a2
-        buf[oout + k + 3] = a3
-        k += 4
-    while k < rows:
-        a0 = 0.0
-        r0 = oM + k * ld
-        for j in range(cols):
-            a0 += buf[r0 + j] * buf[ox + j]
-        buf[oout + k] = a0
-        k += 1
-
-
-@nb.njit(cache=True, inline="always")
-def _row_times_a_sq(buf, orow_c, oA, orow, n, m) -> float:
-    """|r|^2 of the row r = c A (c: n values at orow_c, A: n x m at oA), r kept at orow.
-
-    The sums run over j in order, as a plain matrix product does; the inner loop runs
-    over contiguous views so that LLVM vectorises it.
-    """
-    row = buf[orow : orow + m]
-    A = buf[oA : oA + n * m].reshape((n, m))
-    for q in range(m):
-        row[q] = 0.0
-    for j in range(n):
-        c = buf[orow_c + j]
-        Aj = A[j]
-        for q in range(m):
-            row[q] += c * Aj[q]
-    s = 0.0
-    for q in range(m):
-        s += row[q] * row[q]
-    return s
-
-
-# ---- variant "lpzrobots" -----------------------------------------------------------------
-@nb.njit(cache=True)
-def _lpz_learn_controller(buf, ist, par, tau) -> None:
-    """C_update, C (normalised), normmot and h from the sensor history (learn first)."""
-    n = ist[I_N]
-    m = ist[I_M]
-    oC = ist[O_C]
-    oCU = ist[O_CU]
-    oh = ist[O_H]
-    oA = ist[O_A]
-    onm = ist[O_NORMMOT]
-    oX = ist[O_XR]
-    oY = ist[O_YR]
-    ost = ist[O_STATS]
-    ochi = ist[O_CHI]
-    ov = ist[O_V]
-    omu = ist[O_MU]
-    ocun = ist[O_CUN]
-    ocn = ist[O_CN]
-    ohn = ist[O_HN]
-    onmn = ist[O_NMN]
-    orow = ist[O_ROW]
-
-    # chi = X[tau] - X[tau-1] (S = 0); DEPNormRule: chi / (|chi| + 0.001)
-    o0 = oX + _slot(tau) * n
-    o1 = oX + _slot(tau - 1) * n
-    s = 0.0
-    for j in range(n):
-        c = buf[o0 + j] - buf[o1 + j]
-        buf[ochi + j] = c
-        s += c * c
-    chi_norm = math.sqrt(s)
-    if par[P_RULE] == 0.0:
-        f = 1.0 / (chi_norm + 0.001)
-        for j in range(n):
-            buf[ochi + j] *= f
-    # v = X[int(tau - timedist)] - X[int(tau - timedist - 1)]: real timedist, truncated
-    td = par[P_TIMEDIST]
-    ft = float(tau) - td
-    oa = oX + _slot(int(ft)) * n
-    ob = oX + _slot(int(ft - 1.0)) * n
-    s = 0.0
-    for j in range(n):
-        c = buf[oa + j] - buf[ob + j]
-        buf[ov + j] = c
-        s += c * c
-    v_norm = math.sqrt(s)
-    # mu = A^T chi
-    mu = buf[omu : omu + m]
-    for k in range(m):
-        mu[k] = 0.0
-    for i in range(n):
-        ci = buf[ochi + i]
-        Ai = buf[oA + i * m : oA + i * m + m]
-        for k in range(m):
-            mu[k] += Ai[k] * ci
-    # C_update += (mu v^T - C_update) urate
-    urate = par[P_RATE]
-    v = buf[ov : ov + n]
-    for k in range(m):
-        mk = buf[omu + k]
-        cu = buf[oCU + k * n : oCU + k * n + n]
-        cun = buf[ocun + k * n : ocun + k * n + n]
-        for j in range(n):
-            cun[j] = cu[j] + (mk * v[j] - cu[j]) * urate
-    # normalisation of C = C_update (with the model A), r = 10^-regularization
-    norm = par[P_NORM]
-    synboost = par[P_GAIN]
-    reg = par[P_REG]
-    for k in range(m):
-        buf[onmn + k] = buf[onm + k]
-    if norm == 1.0:  # independent: row k of C A gets norm 0.3 synboost
-        for k in range(m):
-            s = _row_times_a_sq(buf, ocun + k * n, oA, orow, n, m)
-            nm = 0.3 * synboost / (math.sqrt(s) + reg)
-            buf[onmn + k] = nm
-            for j in range(n):
-                buf[ocn + k * n + j] = buf[ocun + k * n + j] * nm
-    elif norm == 0.0:  # global: |C A|_F, then clipped to +-5
-        s = 0.0
-        for k in range(m):
-            s += _row_times_a_sq(buf, ocun + k * n, oA, orow, n, m)
-        f = synboost / (math.sqrt(s) + reg)
-        for r in range(m * n):
-            buf[ocn + r] = _clip(buf[ocun + r] * f, 5.0)
-    else:  # none
-        for r in range(m * n):
-            buf[ocn + r] = buf[ocun + r] * synboost
-    # h -= clip_0.05(eps_h Y[tau-1]) + 0.001 h; a negative eps_h holds h at 0
-    eps_h = par[P_BIAS]
-    oyl = oY + _slot(tau - 1) * m
-    if eps_h >= 0.0:
-        for k in range(m):
-            hk = buf[oh + k]
-            buf[ohn + k] = hk - (_clip(buf[oyl + k] * eps_h, 0.05) + hk * 0.001)
-    else:
-        for k in range(m):
-            buf[ohn + k] = 0.0
-    buf[ost + S_CHI] = chi_norm
-    buf[ost + S_V] = v_norm
-    # commit only a finite update: the parameters never become NaN or Inf
-    if (
-        _finite_range(buf, ocun, m * n)
-        and _finite_range(buf, ocn, m * n)
-        and _finite_range(buf, ohn, m)
-        and _finite_range(buf, onmn, m)
-    ):
-        for r in range(m * n):
-            buf[oCU + r] = _ftz(buf[ocun + r])
-            buf[oC + r] = _ftz(buf[ocn + r])
-        for k in range(m):
-            buf[oh + k] = _ftz(buf[ohn + k])
-            buf[onm + k] = buf[onmn + k]
-        buf[ost + S_C] = _norm(buf, oC, m * n)
-        buf[ost + S_CU] = _norm(buf, oCU, m * n)
-        ist[I_LEARNED] += 1
-    else:
-        ist[I_REJECTED] += 1
-
-
-@nb.njit(cache=True)
-def _lpz_learn_model(buf, ist, par, tau) -> None:
-    """A += clip_0.05(eps_a xdot (ydot - A^T xdot)^T), after the action (eps_a != 0)."""
-    n = ist[I_N]
-    m = ist[I_M]
-    oA = ist[O_A]
-    oX = ist[O_XR]
-    oY = ist[O_YR]
-    ochi = ist[O_CHI]  # xdot, in the chi scratch
-    omu = ist[O_MU]  # ydot, then xi, in the mu scratch
-    oda = ist[O_DA]
-    eps = par[P_EPS_A]
-    td = par[P_TIMEDIST]
-    e = int(par[P_S4DELAY])  # validated to 1..149
-    e = e - 1
-    ia = int(float(tau - e) - td)
-    ib = int(float(tau) - td - 1.0 - e)
-    oa = oY + _slot(ia) * m
-    ob = oY + _slot(ib) * m
-    o0 = oX + _slot(tau) * n
-    o1 = oX + _slot(tau - 1) * n
-    for i in range(n):
-        buf[ochi + i] = buf[o0 + i] - buf[o1 + i]
-    for k in range(m):
-        s = 0.0
-        for i in range(n):
-            s += buf[oA + i * m + k] * buf[ochi + i]
-        buf[omu + k] = (buf[oa + k] - buf[ob + k]) - s
-    for i in range(n):
-        xd = buf[ochi + i]
-        for k in range(m):
-            buf[oda + i * m + k] = _clip(xd * buf[omu + k] * eps, 0.05)
-    if _finite_range(buf, oda, n * m):
-        for r in range(n * m):
-            buf[oA + r] = _ftz(buf[oA + r] + buf[oda + r])
-    else:
-        ist[I_REJECTED] += 1
-
-
-@nb.njit(cache=True)
-def _lpz_step(buf, ist, par, x, y_out, learn) -> None:
-    n = ist[I_N]
-    m = ist[I_M]
-    tau = ist[I_T]
-    oxs = ist[O_XS]
-    oC = ist[O_C]
-    oh = ist[O_H]
-    oy = ist[O_Y]
-    # x_smooth += (x - x_smooth) / s4avg (exponential), or x itself for s4avg <= 1
-    k4 = par[P_S4AVG]
-    if k4 > 1.0:
-        f = 1.0 / k4
-        for j in range(n):
-            buf[oxs + j] = _ftz(buf[oxs + j] + (x[j] - buf[oxs + j]) * f)
-    else:
-        for j in range(n):
-            buf[oxs + j] = x[j]
-    ox = ist[O_XR] + _slot(tau) * n
-    for j in range(n):
-        buf[ox + j] = buf[oxs + j]
-    if learn:
-        _lpz_learn_controller(buf, ist, par, tau)
-    # y = tanh(C x_smooth + h) with the new C, h
-    oyt = ist[O_YR] + _slot(tau) * m
-    orow = ist[O_ROW]
-    _matvec(buf, oC, n, oxs, m, n, orow)
-    for k in range(m):
-        yk = _ftz(math.tanh(buf[orow + k] + buf[oh + k]))
-        buf[oyt + k] = yk
-        buf[oy + k] = yk
-        y_out[k] = yk
-    if learn and par[P_EPS_A] != 0.0:
-        _lpz_learn_model(buf, ist, par, tau)
-    ist[I_T] = tau + 1
-
-
-# ---- variant "deprl" ---------------------------------------------------------------------
-@nb.njit(cache=True)
-def _deprl_learn(buf, ist, par, count) -> None:
-    """C as the plain window sum, its normalisation, the bias (buffer long enough)."""
-    n = ist[I_N]
-    m = ist[I_M]
-    size = ist[I_BUFSIZE]
-    oC = ist[O_C]
-    oCU = ist[O_CU]
-    oh = ist[O_H]
-    oX = ist[O_XR]
-    oyp = ist[O_YPREV]
-    ost = ist[O_STATS]
-    ochi = ist[O_CHI]
-    ov = ist[O_V]
-    ocun = ist[O_CUN]
-    ocn = ist[O_CN]
-    ohn = ist[O_HN]
-    length = min(count, size)
-    td = int(par[P_TIMEDIST])
-    tau = int(par[P_TAU])
-    sign = par[P_SIGN]
-    newest = count - 1  # absolute index of buffer[-1]
-    for r in range(m * n):
-        buf[ocun + r] = 0.0
-    Cw = buf[ocun : ocun + m * n].reshape((m, n))
-    v = buf[ov : ov + m]
-    top = min(length - td, tau)
-    p = newest % size  # slot of b[-1]; b[-k] is slot p - k + 1, wrapped once at most
-    for s in range(2, top):
-        # chi = b[-s] - b[-s-1], v = b[-s-td] - b[-s-1-td], C += (M chi) v^T
-        o0 = oX + _wrap(p - s + 1, size) * m
-        o1 = oX + _wrap(p - s, size) * m
-        o2 = oX + _wrap(p - s - td + 1, size) * m
-        o3 = oX + _wrap(p - s - td, size) * m
-        for j in range(m):
-            buf[ochi + j] = buf[o0 + j] - buf[o1 + j]
-            buf[ov + j] = buf[o2 + j] - buf[o3 + j]
-        for i in range(m):
-            mi = sign * buf[ochi + i]
-            Ci = Cw[i]
-            for j in range(m):
-                Ci[j] += mi * v[j]
-        if s == 2:
-            buf[ost + S_CHI] = _norm(buf, ochi, m)
-            buf[ost + S_V] = _norm(buf, ov, m)
-    # normalisation with R = C M^T = sign C (M = sign I)
-    norm = par[P_NORM]
-    kappa = par[P_GAIN]
-    if norm == 1.0:  # independent
-        reg = par[P_REG]
-        for i in range(m):
-            s2 = 0.0
-            for j in range(m):
-                c = buf[ocun + i * n + j]
-                s2 += c * c
-            f = kappa / (math.sqrt(s2) + reg)
-            for j in range(n):
-                buf[ocn + i * n + j] = buf[ocun + i * n + j] * f
-    elif norm == 0.0:  # global: the regularization is added as it is
-        s2 = 0.0
-        for r in range(m * n):
-            s2 += buf[ocun + r] * buf[ocun + r]
-        d = math.sqrt(s2) + par[P_REG_RAW]
-        for r in range(m * n):
-            buf[ocn + r] = buf[ocun + r] * kappa / d
-    else:
-        for r in range(m * n):
-            buf[ocn + r] = buf[ocun + r]
-    # Cb -= clip_0.05(bias_rate y_prev) + 0.001 Cb; a negative rate holds Cb at 0
-    rate = par[P_BIAS]
-    if rate >= 0.0:
-        for k in range(m):
-            hk = buf[oh + k]
-            buf[ohn + k] = hk - (_clip(buf[oyp + k] * rate, 0.05) + hk * 0.001)
-    else:
-        for k in range(m):
-            buf[ohn + k] = 0.0
-    if (
-        _finite_range(buf, ocun, m * n)
-        and _finite_range(buf, ocn, m * n)
-        and _finite_range(buf, ohn, m)
-    ):
-        for r in range(m * n):
-            buf[oCU + r] = _ftz(buf[ocun + r])
-            buf[oC + r] = _ftz(buf[ocn + r])
-        for k in range(m):
-            buf[oh + k] = _ftz(buf[ohn + k])
-        buf[ost + S_C] = _norm(buf, oC, m * n)
-        buf[ost + S_CU] = _norm(buf, oCU, m * n)
-        ist[I_LEARNED] += 1
-    else:
-        ist[I_REJECTED] += 1
-
-
-@nb.njit(cache=True)
-def _deprl_step(buf, ist, par, x, y_out, learn) -> None:
-    n = ist[I_N]
-    m = ist[I_M]
-    size = ist[I_BUFSIZE]
+            if ist[I_SKIP_NONFINITE] != 0:
+                ist[I_SKIPPED] += 1
+                oy = ist[O_Y]
+                for k in range(ist[I_M]):
+                    y_out[k] = buf[oy + k]
+                return SKIPPED_INPUT
+            return NONFINITE_INPUT
+    lpz = ist[I_VARIANT] == VARIANT_LPZROBOTS
+    n = U(ist[I_N])
+    m = U(ist[I_M])
+    ni = ist[I_N]
+    mi = ist[I_M]
     t = ist[I_T]
-    oxs = ist[O_XS]
-    oC = ist[O_C]
-    oh = ist[O_H]
-    oy = ist[O_Y]
-    oyp = ist[O_YPREV]
-    oq = ist[O_Q]
-    ost = ist[O_STATS]
-    # smoothing of the first m sensors; the first step takes x itself
+    oX = ist[O_XR]
+    oxs = U(ist[O_XS])
+    oC = U(ist[O_C])
+    oCU = U(ist[O_CU])
+    oh = U(ist[O_H])
+    oy = U(ist[O_Y])
+    ost = U(ist[O_STATS])
+    ochi = U(ist[O_CHI])
+    ocun = U(ist[O_CUN])
+    ocn = U(ist[O_CN])
+    ohn = U(ist[O_HN])
+    gain = par[P_GAIN]
+    norm = par[P_NORM]
+    reg = par[P_REG]
+    bias = par[P_BIAS]
     k4 = par[P_S4AVG]
-    if k4 > 1.0 and t > 0:
-        for j in range(m):
-            buf[oxs + j] = _ftz(buf[oxs + j] + (x[j] - buf[oxs + j]) / k4)
-    else:
-        for j in range(m):
-            buf[oxs + j] = x[j]
-    ox = ist[O_XR] + (t % size) * m
-    for j in range(m):
-        buf[ox + j] = buf[oxs + j]
-    count = t + 1
-    if learn and min(count, size) > 2 + int(par[P_TIMEDIST]):
-        _deprl_learn(buf, ist, par, count)
-    # q = C x, l2-normalised (0 stays 0); y = clip(tanh(kappa q + Cb), -1, 1)
-    _matvec(buf, oC, n, oxs, m, m, oq)
-    s2 = 0.0
-    for k in range(m):
-        s2 += buf[oq + k] * buf[oq + k]
-    qn = math.sqrt(s2)
-    buf[ost + S_Q] = qn
-    f = 1.0 / qn if qn > 0.0 else 0.0
-    kappa = par[P_GAIN]
-    for k in range(m):
-        yk = _ftz(math.tanh(kappa * (buf[oq + k] * f) + buf[oh + k]))
-        if yk > 1.0:
-            yk = 1.0
-        elif yk < -1.0:
-            yk = -1.0
-        buf[oy + k] = yk
-        buf[oyp + k] = yk
-        y_out[k] = yk
-    ist[I_T] = count
+    commit = False
 
-
-# ---- entry point -------------------------------------------------------------------------
-@nb.njit(cache=True)
-def step_one(buf, ist, par, x, y_out, learn) -> int:
-    """One DEP step of either variant: check x, learn (if asked), act, into y_out."""
-    m = ist[I_M]
-    if not _all_finite(x):
-        if ist[I_SKIP_NONFINITE] != 0:
-            ist[I_SKIPPED] += 1
-            oy = ist[O_Y]
+    if lpz:
+        # x_smooth += (x - x_smooth) / s4avg (exponential), or x itself for s4avg <= 1;
+        # X[t] = x_smooth
+        o0 = U(oX + _slot(t) * ni)
+        if k4 > 1.0:
+            f = 1.0 / k4
+            for j in range(n):
+                xs = buf[oxs + j]
+                xs = _ftz(xs + (x[j] - xs) * f)
+                buf[oxs + j] = xs
+                buf[o0 + j] = xs
+        else:
+            for j in range(n):
+                buf[oxs + j] = x[j]
+                buf[o0 + j] = x[j]
+        if learn:  # C_update, C (normalised), normmot, h; learn first, then act
+            commit = True
+            oA = U(ist[O_A])
+            onmn = U(ist[O_NMN])
+            # chi = X[t] - X[t-1] (S = 0); DEPNormRule: chi / (|chi| + 0.001), the
+            # factor applied where chi is used (times 1 for DEPRule)
+            o1 = U(oX + _slot(t - 1) * ni)
+            s = 0.0
+            for j in range(n):
+                c = buf[o0 + j] - buf[o1 + j]
+                buf[ochi + j] = c
+                s += c * c
+            buf[ost + U(S_CHI)] = math.sqrt(s)
+            fchi = 1.0 if par[P_RULE] != 0.0 else 1.0 / (buf[ost + U(S_CHI)] + 0.001)
+            # v = X[int(t - timedist)] - X[int(t - timedist - 1)]: real timedist,
+            # truncated; taken from the ring where it is used
+            ft = float(t) - par[P_TIMEDIST]
+            oa = U(oX + _slot(int(ft)) * ni)
+            ob = U(oX + _slot(int(ft - 1.0)) * ni)
+            s = 0.0
+            for j in range(n):
+                c = buf[oa + j] - buf[ob + j]
+                s += c * c
+            buf[ost + U(S_V)] = math.sqrt(s)
+            # C_update += (mu v^T - C_update) urate with mu = A^T chi, each sum over i
+            # in order (as a plain product)
+            rate = par[P_RATE]
+            rk = U0
             for k in range(m):
-                y_out[k] = buf[oy + k]
-            return SKIPPED_INPUT
-        return NONFINITE_INPUT
-    if ist[I_VARIANT] == VARIANT_LPZROBOTS:
-        _lpz_step(buf, ist, par, x, y_out, learn)
+                mk = 0.0
+                r = oA + k
+                for i in range(n):
+                    mk += buf[r] * (buf[ochi + i] * fchi)
+                    r += m
+                for j in range(n):
+                    cu = buf[oCU + rk + j]
+                    vj = buf[oa + j] - buf[ob + j]
+                    buf[ocun + rk + j] = cu + (mk * vj - cu) * rate
+                rk += n
+            # normalisation of C = C_update with the model A, reg = 10^-regularization
+            if norm == 1.0 or norm == 0.0:
+                # independent: row k of C A gets norm 0.3 synboost; global: |C A|_F,
+                # then C clipped to +-5. |row k of C A|^2 (into the normmot scratch)
+                # sums over the columns in order, each entry over j in order (as a
+                # plain product does), 4 columns at once
+                rk = ocun
+                for k in range(m):
+                    s = 0.0
+                    q = U0
+                    while q + U4 <= m:
+                        a0 = a1 = a2 = a3 = 0.0
+                        r = oA + q
+                        for j in range(n):
+                            c = buf[rk + j]
+                            a0 += c * buf[r]
+                            a1 += c * buf[r + U1]
+                            a2 += c * buf[r + U2]
+                            a3 += c * buf[r + U3]
+                            r += m
+                        s += a0 * a0
+                        s += a1 * a1
+                        s += a2 * a2
+                        s += a3 * a3
+                        q += U4
+                    while q < m:
+                        a0 = 0.0
+                        r = oA + q
+                        for j in range(n):
+                            a0 += buf[rk + j] * buf[r]
+                            r += m
+                        s += a0 * a0
+                        q += U1
+                    buf[onmn + k] = s
+                    rk += n
+                if norm == 1.0:
+                    g = 0.3 * gain
+                    for k in range(m):
+                        buf[onmn + k] = g / (math.sqrt(buf[onmn + k]) + reg)
+                    rk = U0
+                    for k in range(m):
+                        nm = buf[onmn + k]
+                        for j in range(n):
+                            buf[ocn + rk + j] = buf[ocun + rk + j] * nm
+                        rk += n
+                else:
+                    s = 0.0
+                    for k in range(m):
+                        s += buf[onmn + k]
+                    f = gain / (math.sqrt(s) + reg)
+                    rk = U0
+                    for _k in range(m):
+                        for j in range(n):
+                            buf[ocn + rk + j] = _clip(buf[ocun + rk + j] * f, 5.0)
+                        rk += n
+            else:  # none
+                rk = U0
+                for _k in range(m):
+                    for j in range(n):
+                        buf[ocn + rk + j] = buf[ocun + rk + j] * gain
+                    rk += n
+            # h -= clip_0.05(eps_h Y[t-1]) + 0.001 h; a negative eps_h holds h at 0
+            if bias >= 0.0:
+                oyl = U(ist[O_YR] + _slot(t - 1) * mi)
+                for k in range(m):
+                    hk = buf[oh + k]
+                    buf[ohn + k] = hk - (_clip(buf[oyl + k] * bias, 0.05) + hk * 0.001)
+            else:
+                for k in range(m):
+                    buf[ohn + k] = 0.0
     else:
-        _deprl_step(buf, ist, par, x, y_out, learn)
+        # smoothing of the first m sensors, the first step takes x itself; the buffer's
+        # new entry b[-1] = x_smooth goes in as b[-1] - b[-2] (b[-2]: the old x_smooth)
+        size = ist[I_BUFSIZE]
+        p = t % size  # slot of b[-1]
+        od = U(oX + p * mi)
+        if k4 > 1.0 and t > 0:
+            for j in range(m):
+                xo = buf[oxs + j]
+                xs = _ftz(xo + (x[j] - xo) / k4)
+                buf[oxs + j] = xs
+                buf[od + j] = xs - xo
+        else:
+            for j in range(m):
+                xo = buf[oxs + j]
+                buf[oxs + j] = x[j]
+                buf[od + j] = x[j] - xo
+        length = min(t + 1, size)
+        td = int(par[P_TIMEDIST])
+        if learn and length > 2 + td:  # C as the window sum, its normalisation, the bias
+            commit = True
+            sign = par[P_SIGN]
+            top = min(length - td, int(par[P_TAU]))
+            # C = sum_{s=2}^{top-1} (M chi_s) v_s^T, chi_s = b[-s] - b[-s-1] at slot
+            # p - s + 1, v_s = b[-s-td] - b[-s-1-td] at slot p - s - td + 1 (mod size),
+            # each entry summed over s in order; four columns at a time in registers,
+            # over the runs of s in which neither slot wraps around (three at most)
+            rk = ocun
+            for i in range(m):
+                j = U0
+                while j + U4 <= m:
+                    a0 = a1 = a2 = a3 = 0.0
+                    s = 2
+                    while s < top:
+                        sc = _wrap(p - s + 1, size)
+                        sv = _wrap(p - s - td + 1, size)
+                        run = min(top - s, sc + 1, sv + 1)
+                        oc = U(oX + sc * mi) + i
+                        ovs = U(oX + sv * mi) + j
+                        for _s in range(run):
+                            c = sign * buf[oc]
+                            a0 += c * buf[ovs]
+                            a1 += c * buf[ovs + U1]
+                            a2 += c * buf[ovs + U2]
+                            a3 += c * buf[ovs + U3]
+                            oc -= m
+                            ovs -= m
+                        s += run
+                    buf[rk + j] = a0
+                    buf[rk + j + U1] = a1
+                    buf[rk + j + U2] = a2
+                    buf[rk + j + U3] = a3
+                    j += U4
+                while j < m:
+                    a0 = 0.0
+                    s = 2
+                    while s < top:
+                        sc = _wrap(p - s + 1, size)
+                        sv = _wrap(p - s - td + 1, size)
+                        run = min(top - s, sc + 1, sv + 1)
+                        oc = U(oX + sc * mi) + i
+                        ovs = U(oX + sv * mi) + j
+                        for _s in range(run):
+                            a0 += (sign * buf[oc]) * buf[ovs]
+                            oc -= m
+                            ovs -= m
+                        s += run
+                    buf[rk + j] = a0
+                    j += U1
+                while j < n:  # the sensors beyond the first m: no column of C
+                    buf[rk + j] = 0.0
+                    j += U1
+                rk += n
+            if top > 2:  # the stats: |chi_2|, |v_2| (four partial sums)
+                oc0 = U(oX + _wrap(p - 1, size) * mi)
+                ov0 = U(oX + _wrap(p - 1 - td, size) * mi)
+                a0 = a1 = a2 = a3 = 0.0
+                b0 = b1 = b2 = b3 = 0.0
+                j = U0
+                while j + U4 <= m:
+                    a0 += buf[oc0 + j] * buf[oc0 + j]
+                    a1 += buf[oc0 + j + U1] * buf[oc0 + j + U1]
+                    a2 += buf[oc0 + j + U2] * buf[oc0 + j + U2]
+                    a3 += buf[oc0 + j + U3] * buf[oc0 + j + U3]
+                    b0 += buf[ov0 + j] * buf[ov0 + j]
+                    b1 += buf[ov0 + j + U1] * buf[ov0 + j + U1]
+                    b2 += buf[ov0 + j + U2] * buf[ov0 + j + U2]
+                    b3 += buf[ov0 + j + U3] * buf[ov0 + j + U3]
+                    j += U4
+                while j < m:
+                    a0 += buf[oc0 + j] * buf[oc0 + j]
+                    b0 += buf[ov0 + j] * buf[ov0 + j]
+                    j += U1
+                buf[ost + U(S_CHI)] = math.sqrt((a0 + a1) + (a2 + a3))
+                buf[ost + U(S_V)] = math.sqrt((b0 + b1) + (b2 + b3))
+            # normalisation with R = C M^T = sign C (M = sign I)
+            if norm == 1.0:  # independent
+                rk = U0
+                for _i in range(m):
+                    s2 = 0.0
+                    for j in range(m):
+                        c = buf[ocun + rk + j]
+                        s2 += c * c
+                    f = gain / (math.sqrt(s2) + reg)
+                    for j in range(n):
+                        buf[ocn + rk + j] = buf[ocun + rk + j] * f
+                    rk += n
+            elif norm == 0.0:  # global: the regularization is added as it is
+                s2 = 0.0
+                for r in range(m * n):
+                    s2 += buf[ocun + r] * buf[ocun + r]
+                d = math.sqrt(s2) + par[P_REG_RAW]
+                rk = U0
+                for _i in range(m):
+                    for j in range(n):
+                        buf[ocn + rk + j] = buf[ocun + rk + j] * gain / d
+                    rk += n
+            else:
+                rk = U0
+                for _i in range(m):
+                    for j in range(n):
+                        buf[ocn + rk + j] = buf[ocun + rk + j]
+                    rk += n
+            # Cb -= clip_0.05(bias_rate y_prev) + 0.001 Cb; a negative rate holds Cb at 0
+            if bias >= 0.0:
+                oyp = U(ist[O_YPREV])
+                for k in range(m):
+                    hk = buf[oh + k]
+                    buf[ohn + k] = hk - (_clip(buf[oyp + k] * bias, 0.05) + hk * 0.001)
+            else:
+                for k in range(m):
+                    buf[ohn + k] = 0.0
+
+    if commit:
+        # C_update, C, h (and normmot) <- the new values, subnormals stored as 0, with the
+        # norms of C and C_update into the stats, only if all of them are finite. The
+        # sums of squares (four partial sums, as the norms) settle that: a non-finite
+        # entry makes a sum Inf or NaN; a sum that overflowed is a false alarm, settled
+        # entry by entry. A non-finite normmot makes its row of C non-finite; a
+        # subnormal squares to 0, so the sums over the flushed values are the same.
+        mn = m * n
+        a0 = a1 = a2 = a3 = 0.0
+        b0 = b1 = b2 = b3 = 0.0
+        r = U0
+        while r + U4 <= mn:
+            a0 += buf[ocun + r] * buf[ocun + r]
+            a1 += buf[ocun + r + U1] * buf[ocun + r + U1]
+            a2 += buf[ocun + r + U2] * buf[ocun + r + U2]
+            a3 += buf[ocun + r + U3] * buf[ocun + r + U3]
+            b0 += buf[ocn + r] * buf[ocn + r]
+            b1 += buf[ocn + r + U1] * buf[ocn + r + U1]
+            b2 += buf[ocn + r + U2] * buf[ocn + r + U2]
+            b3 += buf[ocn + r + U3] * buf[ocn + r + U3]
+            r += U4
+        while r < mn:
+            a0 += buf[ocun + r] * buf[ocun + r]
+            b0 += buf[ocn + r] * buf[ocn + r]
+            r += U1
+        sCU = (a0 + a1) + (a2 + a3)
+        sC = (b0 + b1) + (b2 + b3)
+        ok = math.isfinite(sCU) and math.isfinite(sC)
+        if not ok:
+            ok = True
+            for r in range(mn):
+                if not (math.isfinite(buf[ocun + r]) and math.isfinite(buf[ocn + r])):
+                    ok = False
+        for k in range(m):
+            if not math.isfinite(buf[ohn + k]):
+                ok = False
+        if ok:
+            rk = U0
+            for _k in range(m):
+                for j in range(n):
+                    buf[oCU + rk + j] = _ftz(buf[ocun + rk + j])
+                    buf[oC + rk + j] = _ftz(buf[ocn + rk + j])
+                rk += n
+            for k in range(m):
+                buf[oh + k] = _ftz(buf[ohn + k])
+            if lpz and norm == 1.0:  # normmot is left as it is under the others
+                onm = U(ist[O_NORMMOT])
+                onmn = U(ist[O_NMN])
+                for k in range(m):
+                    buf[onm + k] = buf[onmn + k]
+            buf[ost + U(S_C)] = math.sqrt(sC)
+            buf[ost + U(S_CU)] = math.sqrt(sCU)
+            ist[I_LEARNED] += 1
+        else:
+            ist[I_REJECTED] += 1
+
+    if lpz:
+        # y = tanh(C x_smooth + h) with the new C, h, each sum over j in order; Y[t] = y
+        oyt = U(ist[O_YR] + _slot(t) * mi)
+        rk = oC
+        for k in range(m):
+            a0 = 0.0
+            for j in range(n):
+                a0 += buf[rk + j] * buf[oxs + j]
+            yk = _ftz(math.tanh(a0 + buf[oh + k]))
+            buf[oyt + k] = yk
+            buf[oy + k] = yk
+            y_out[k] = yk
+            rk += n
+        eps_a = par[P_EPS_A]
+        if learn and eps_a != 0.0:
+            # the model, after the action: A += clip_0.05(eps_a xdot (ydot - A^T xdot)^T)
+            oA = U(ist[O_A])
+            omu = U(ist[O_MU])  # ydot - A^T xdot
+            oda = U(ist[O_DA])
+            td = par[P_TIMEDIST]
+            e = int(par[P_S4DELAY]) - 1  # validated to 1..149
+            oa = U(ist[O_YR] + _slot(int(float(t - e) - td)) * mi)
+            ob = U(ist[O_YR] + _slot(int(float(t) - td - 1.0 - e)) * mi)
+            o0 = U(oX + _slot(t) * ni)
+            o1 = U(oX + _slot(t - 1) * ni)
+            for i in range(n):  # xdot, in the chi scratch
+                buf[ochi + i] = buf[o0 + i] - buf[o1 + i]
+            for k in range(m):
+                s = 0.0
+                r = oA + k
+                for i in range(n):
+                    s += buf[r] * buf[ochi + i]
+                    r += m
+                buf[omu + k] = (buf[oa + k] - buf[ob + k]) - s
+            ok = True
+            r = oda
+            for i in range(n):
+                xd = buf[ochi + i]
+                for k in range(m):
+                    d = _clip(xd * buf[omu + k] * eps_a, 0.05)
+                    buf[r + k] = d
+                    if not math.isfinite(d):
+                        ok = False
+                r += m
+            if ok:
+                r = U0
+                for _i in range(n):
+                    for k in range(m):
+                        buf[oA + r + k] = _ftz(buf[oA + r + k] + buf[oda + r + k])
+                    r += m
+            else:
+                ist[I_REJECTED] += 1
+    else:
+        # q = C x, l2-normalised (0 stays 0); y = clip(tanh(kappa q + Cb), -1, 1)
+        oq = U(ist[O_Q])
+        oyp = U(ist[O_YPREV])
+        s2 = 0.0
+        rk = oC
+        for k in range(m):
+            a0 = 0.0
+            for j in range(m):
+                a0 += buf[rk + j] * buf[oxs + j]
+            buf[oq + k] = a0
+            s2 += a0 * a0
+            rk += n
+        qn = math.sqrt(s2)
+        buf[ost + U(S_Q)] = qn
+        f = 1.0 / qn if qn > 0.0 else 0.0
+        for k in range(m):
+            yk = _ftz(math.tanh(gain * (buf[oq + k] * f) + buf[oh + k]))
+            if yk > 1.0:
+                yk = 1.0
+            elif yk < -1.0:
+                yk = -1.0
+            buf[oy + k] = yk
+            buf[oyp + k] = yk
+            y_out[k] = yk
+
+    ist[I_T] = t + 1
     return OK
+
+
+@nb.njit(inline="always", **JIT)
+def step_one(buf, ist, par, x, y_out, learn) -> int:
+    """One DEP step of either variant: check x, learn (if asked), act, into y_out.
+
+    Inlined into compiled callers (``fused_step``, ``batch_step``): the arrays are
+    borrowed there, so that no reference is counted per call."""
+    return _step(_borrow(buf), _borrow(ist), _borrow(par), _borrow(x), _borrow(y_out), learn)
