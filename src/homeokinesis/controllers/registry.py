@@ -79,9 +79,9 @@ def rule_config(name: str, **settings: Any) -> Any:
 
 
 def make_controller(
-    rule: str = DEFAULT_RULE,
-    n_sensors: int = 1,
-    n_motors: int = 1,
+    rule: str,
+    n_sensors: int,
+    n_motors: int,
     *,
     seed: int | None = None,
     config: Any = None,
