@@ -137,8 +137,8 @@ class KernelController:
         stats_fields: names of the stats entries, in order.
         fixed_settings: settings :meth:`set_param` refuses (they fix the state's shape
             or were only used at construction).
-        ist_t, ist_skipped: indices in ``ist`` of the step counter and of the count of
-            skipped non-finite inputs.
+        ist_t, ist_skipped, ist_rejected: indices in ``ist`` of the step counter, of the
+            count of skipped non-finite inputs and of rejected updates.
     """
 
     rule: ClassVar[str] = ""
@@ -150,6 +150,7 @@ class KernelController:
     fixed_settings: ClassVar[frozenset[str]] = frozenset()
     ist_t: ClassVar[int] = 0
     ist_skipped: ClassVar[int] = -1
+    ist_rejected: ClassVar[int] = -1
 
     def __init__(
         self,
@@ -247,6 +248,30 @@ class KernelController:
                 f"sensor vector must have shape {self._xshape}, got {arr.shape}; nothing changed"
             )
         return arr
+
+    @property
+    def skipped_steps(self) -> int:
+        """Steps whose non-finite input was skipped (skip_nonfinite)."""
+        return int(self._ist[self.ist_skipped]) if self.ist_skipped >= 0 else 0
+
+    @property
+    def rejected_updates(self) -> int:
+        """Learning steps not applied because their update was not finite."""
+        return int(self._ist[self.ist_rejected]) if self.ist_rejected >= 0 else 0
+
+    def _sent_motors(self, y_sent: Any) -> tuple[np.ndarray, int]:
+        """(y_sent as float64 (n_motors,), steps taken) for :meth:`set_sent_motors`, or an
+        error naming the problem; nothing is written here."""
+        y = np.asarray(y_sent)
+        if np.iscomplexobj(y):
+            raise SensorError("sent motor vector is complex")
+        y = np.asarray(y, dtype=np.float64)
+        if y.shape != (self.n_motors,) or not np.all(np.isfinite(y)):
+            raise SensorError(f"sent motor vector must be finite with shape ({self.n_motors},)")
+        t = int(self._ist[self.ist_t])
+        if t == 0:
+            raise HomeokinesisError("set_sent_motors before the first step")
+        return y, t
 
     def raise_for_status(self, status: int, x: np.ndarray) -> None:
         if status == NONFINITE_INPUT:

@@ -30,7 +30,7 @@ from homeokinesis.controllers.rule import (
     energy_batched,
     terms,
 )
-from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
+from homeokinesis.errors import ConfigError, HomeokinesisError
 
 INIT_MODES = ("small-random", "diagonal", "identity", "explicit")
 ERROR_SCALINGS = ("none", "log", "root")
@@ -157,6 +157,7 @@ class Homeokinetic(KernelController):
     )
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
+    ist_rejected = K.I_REJECTED
 
     def __init__(
         self,
@@ -271,28 +272,13 @@ class Homeokinetic(KernelController):
         """(n,) world model bias (zero unless model_bias), a read-only live view."""
         return self._view("b", (self.n_sensors,))
 
-    @property
-    def skipped_steps(self) -> int:
-        """Steps whose non-finite input was skipped (skip_nonfinite)."""
-        return int(self._ist[K.I_SKIPPED])
-
-    @property
-    def rejected_updates(self) -> int:
-        """Learning steps whose update was not finite and so not applied."""
-        return int(self._ist[K.I_REJECTED])
-
     def set_sent_motors(self, y_sent: np.ndarray) -> None:
         """Record the motor values actually sent at the last step (e.g. with motor noise).
 
         The next update's model error xi = x_{t+1} - A y_sent - b then uses them.
         """
-        y_sent = np.asarray(y_sent, dtype=np.float64)
-        if y_sent.shape != (self.n_motors,) or not np.all(np.isfinite(y_sent)):
-            raise SensorError(f"sent motor vector must be finite with shape ({self.n_motors},)")
-        if self._ist[K.I_T] == 0:
-            raise HomeokinesisError("set_sent_motors before the first step")
-        d = self.config.s4delay
-        slot = (self._ist[K.I_T] - 1) % d
+        y_sent, t = self._sent_motors(y_sent)
+        slot = (t - 1) % self.config.s4delay
         off = self._layout["ysent"][0] + slot * self.n_motors
         self._buf[off : off + self.n_motors] = y_sent
 

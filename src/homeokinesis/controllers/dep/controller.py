@@ -127,7 +127,7 @@ from homeokinesis.config import param, validate
 from homeokinesis.controllers.base import KernelController, check_dims
 from homeokinesis.controllers.dep import kernel as K
 from homeokinesis.controllers.dep.rule import deprl_model, initial_model
-from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
+from homeokinesis.errors import ConfigError, HomeokinesisError
 
 VARIANTS = ("lpzrobots", "deprl")
 NORMALIZATIONS = ("independent", "global", "none")
@@ -298,6 +298,7 @@ class DEP(KernelController):
     )
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
+    ist_rejected = K.I_REJECTED
     param_blocks: ClassVar[dict[str, Any]] = {}
 
     # ---- state -----------------------------------------------------------------------
@@ -398,19 +399,9 @@ class DEP(KernelController):
         return self._view("h", (self.n_motors,))
 
     @property
-    def skipped_steps(self) -> int:
-        """Steps whose non-finite input was skipped (skip_nonfinite)."""
-        return int(self._ist[K.I_SKIPPED])
-
-    @property
     def learned_steps(self) -> int:
         """Learning steps applied."""
         return int(self._ist[K.I_LEARNED])
-
-    @property
-    def rejected_updates(self) -> int:
-        """Learning steps (or model updates) not applied because they were not finite."""
-        return int(self._ist[K.I_REJECTED])
 
     def set_sent_motors(self, y_sent: np.ndarray) -> None:
         """Record the motors actually sent at the last step (e.g. with motor noise).
@@ -419,15 +410,7 @@ class DEP(KernelController):
         update (and LpzRobots' model update); the held output of a skipped step stays
         the computed one.
         """
-        y = np.asarray(y_sent)
-        if np.iscomplexobj(y):
-            raise SensorError("sent motor vector is complex")
-        y = np.asarray(y, dtype=np.float64)
-        if y.shape != (self.n_motors,) or not np.all(np.isfinite(y)):
-            raise SensorError(f"sent motor vector must be finite with shape ({self.n_motors},)")
-        t = int(self._ist[K.I_T])
-        if t == 0:
-            raise HomeokinesisError("set_sent_motors before the first step")
+        y, t = self._sent_motors(y_sent)
         m = self.n_motors
         if self.config.variant == "deprl":
             off = self._layout["y_prev"][0]

@@ -16,7 +16,7 @@ from homeokinesis.config import param, validate
 from homeokinesis.controllers.base import KernelController
 from homeokinesis.controllers.sox import kernel as K
 from homeokinesis.controllers.sox.rule import SoxParams
-from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
+from homeokinesis.errors import ConfigError, HomeokinesisError
 
 MAX_STEPS4 = K.BUFFER - 1  # s4avg and s4delay are at most buffer length - 1 = 9
 
@@ -157,6 +157,7 @@ class Sox(KernelController):
     fixed_settings = frozenset({"init_feedback_strength"})
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
+    ist_rejected = K.I_REJECTED
 
     # ---- state -----------------------------------------------------------------------
     def _layout_for(self, cfg: SoxConfig) -> dict[str, tuple[int, int]]:
@@ -226,16 +227,6 @@ class Sox(KernelController):
         return self._view("L", (self.n_sensors, self.n_sensors))
 
     @property
-    def skipped_steps(self) -> int:
-        """Steps whose non-finite input was skipped (skip_nonfinite)."""
-        return int(self._ist[K.I_SKIPPED])
-
-    @property
-    def rejected_updates(self) -> int:
-        """Learning steps whose terms were not finite and so changed nothing."""
-        return int(self._ist[K.I_REJECTED])
-
-    @property
     def learned_steps(self) -> int:
         """Learning steps applied."""
         return int(self._ist[K.I_LEARNED])
@@ -247,12 +238,7 @@ class Sox(KernelController):
         error xi = x' - (A y_c + b + S x) reads Y (y_c = Y[tau - s4delay]); the model
         learns towards the recomputed y_r + causeaware eta, not towards y_c.
         """
-        y_sent = np.asarray(y_sent, dtype=np.float64)
-        if y_sent.shape != (self.n_motors,) or not np.all(np.isfinite(y_sent)):
-            raise SensorError(f"sent motor vector must be finite with shape ({self.n_motors},)")
-        t = int(self._ist[K.I_T])
-        if t == 0:
-            raise HomeokinesisError("set_sent_motors before the first step")
+        y_sent, t = self._sent_motors(y_sent)
         off = self._layout["Y"][0] + ((t - 1) % K.BUFFER) * self.n_motors
         self._buf[off : off + self.n_motors] = y_sent
 
