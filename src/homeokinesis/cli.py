@@ -89,24 +89,9 @@ def _summary(run_dir: Path) -> None:
     if not metrics_path.exists():
         return
     m = json.loads(metrics_path.read_text())
-    keys = [
-        "motion_onset_step",
-        "sit_up_count",
-        "jump_count",
-        "highest_segment_altitude_max",
-        "lowest_segment_altitude_max",
-        "center_path_length",
-        "center_area_covered",
-        "flip_fraction",
-        "saturation_fraction_max",
-        "root_displacement",
-        "root_path_length",
-        "root_area_covered",
-        "upside_down_fraction",
-        "joint_range_visited_mean",
-        "mujoco_warnings_total",
-    ]
-    shown = {k: m[k] for k in keys if k in m and m[k] is not None}
+    columns = _summary_columns(m.get("robot"))
+    keys = [key for _, key in columns]
+    shown = {k: v for k in keys if (v := metric_value(m, k)) is not None}
     if shown:
         width = max(len(k) for k in shown)
         for k, v in shown.items():
@@ -150,48 +135,33 @@ def _cmd_video(args: argparse.Namespace) -> int:
     return 0
 
 
-SNAKE_COLUMNS = (
-    ("onset", lambda m: m.get("motion_onset_step")),
-    ("offC before", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("before_onset")),
-    ("offC after", lambda m: (m.get("c_offdiag_mean_abs") or {}).get("after_onset")),
-    ("diagC end", lambda m: (m.get("c_diag_mean") or {}).get("end")),
-    ("offA after", lambda m: (m.get("a_offdiag_mean_abs") or {}).get("after_onset")),
-    ("self-dom", lambda m: m.get("c_self_coupling_dominant_fraction")),
-    ("sit-ups", lambda m: m.get("sit_up_count")),
-    ("jumps", lambda m: m.get("jump_count")),
-    ("area 10k", lambda m: m.get("center_area_10000")),
-    ("area 165k", lambda m: m.get("center_area_165000")),
-    ("flip", lambda m: m.get("flip_fraction")),
-    ("sat max", lambda m: m.get("saturation_fraction_max")),
+# the generic columns of a robot that registers none of its own
+GENERIC_COLUMNS = (
+    ("flip", "flip_fraction"),
+    ("sat max", "saturation_fraction_max"),
+    ("nonfinite", "nonfinite_params"),
 )
-STAMPER_COLUMNS = (
-    ("onset", lambda m: m.get("oscillation_onset_step")),
-    ("corner calm", lambda m: m.get("calm_steps_after_corner")),
-    ("corner re-onset after", lambda m: m.get("reonset_delay_after_corner")),
-    ("back calm", lambda m: m.get("calm_steps_after_back")),
-    ("back re-onset after", lambda m: m.get("reonset_delay_after_back")),
-    ("dominant Hz", lambda m: m.get("dominant_frequency")),
-    ("ratio to eigen", lambda m: m.get("frequency_ratio")),
-    ("amplitude", lambda m: m.get("rocking_amplitude")),
-    ("displacement", lambda m: m.get("displacement")),
-    ("flip", lambda m: m.get("flip_fraction")),
-    ("sat max", lambda m: m.get("saturation_fraction_max")),
-)
-MODEL_COLUMNS = (
-    ("onset", lambda m: m.get("motion_onset_step")),
-    ("displacement", lambda m: m.get("root_displacement")),
-    ("path", lambda m: m.get("root_path_length")),
-    ("area", lambda m: m.get("root_area_covered")),
-    ("height mean", lambda m: (m.get("root_height") or {}).get("mean")),
-    ("upside down", lambda m: m.get("upside_down_fraction")),
-    ("range visited", lambda m: m.get("joint_range_visited_mean")),
-    ("flip", lambda m: m.get("flip_fraction")),
-    ("sat max", lambda m: m.get("saturation_fraction_max")),
-    ("nonfinite", lambda m: m.get("nonfinite_params")),
-    ("max |C|", lambda m: (m.get("param_abs_max") or {}).get("C")),
-    ("warnings", lambda m: m.get("mujoco_warnings_total")),
-)
-SWEEP_COLUMNS = {"snake": SNAKE_COLUMNS, "stamper": STAMPER_COLUMNS, "model": MODEL_COLUMNS}
+
+
+def _summary_columns(robot: Any) -> tuple[tuple[str, str], ...]:
+    """(label, dotted metrics key) of a robot's summary table (its registry entry's)."""
+    from homeokinesis.errors import ConfigError
+    from homeokinesis.robots.registry import robot_entry
+
+    try:
+        return robot_entry(str(robot)).summary or GENERIC_COLUMNS
+    except ConfigError:
+        return GENERIC_COLUMNS
+
+
+def metric_value(metrics: dict[str, Any], key: str) -> Any:
+    """The value of a dotted key (``c_diag_mean.end``) in metrics.json, None if absent."""
+    value: Any = metrics
+    for part in key.split("."):
+        if not isinstance(value, dict):
+            return None
+        value = value.get(part)
+    return value
 
 
 def _seeds(text: str) -> list[int]:
@@ -222,14 +192,14 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         workers=args.workers,
         plots=args.plots,
     )
-    columns = SWEEP_COLUMNS[base.robot]
+    columns = _summary_columns(base.robot)
     head = ["seed", *(name for name, _ in columns)]
     print(" | ".join(head))
     print(" | ".join("---" for _ in head))
     for seed, m in zip(seeds, results):
         cells = [str(seed)]
-        for _, get in columns:
-            v = get(m)
+        for _, key in columns:
+            v = metric_value(m, key)
             cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else str(v))
         print(" | ".join(cells))
     print(f"run directories: {out}", file=sys.stderr)
@@ -239,19 +209,26 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.config import describe
     from homeokinesis.controllers import RULES
-    from homeokinesis.experiment.config import ROBOTS, SCENARIOS, scenario
+    from homeokinesis.experiment.config import SCENARIOS, scenario
+    from homeokinesis.robots.registry import robots
 
     if args.model:
         from homeokinesis.robots.model_file import describe_wiring
 
         cfg = scenario(args.model)
-        print("\n".join(describe_wiring(cfg.model)))
+        if cfg.robot != "model":
+            raise HomeokinesisError(f"--model takes a MuJoCo model file, got {args.model!r}")
+        print("\n".join(describe_wiring(cfg.body)))
         return 0
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
         print(f"  {name:<14} {text}")
-    print(f"  {'FILE.xml':<14} any MuJoCo model file as the body (see `list --model FILE`)")
-    print(f"robots: {', '.join(ROBOTS)}")
+    for entry in robots().values():
+        if entry.parse_help:
+            print(f"  {'':<14} or {entry.parse_help}")
+    print("robots (body.robot):")
+    for name, entry in robots().items():
+        print(f"  {name:<14} {entry.description}")
     print("rules (--set controller.rule=NAME):")
     for name, entry in RULES.items():
         print(f"  {name:<14} {entry.description}")

@@ -204,12 +204,12 @@ def test_the_onset_of_an_angle_sensing_snake_uses_its_joint_speed(tmp_path):
     from homeokinesis.experiment import rundir
     from homeokinesis.experiment.config import scenario
 
-    cfg = replace_path(scenario("snake"), "snake.sensors", "angle")
+    cfg = replace_path(scenario("snake"), "body.sensors", "angle")
     cfg = dataclasses.replace(cfg, steps=1500, chunk_steps=500, checkpoint_every=1500)
     sim = rundir.create(cfg, tmp_path / "r")
     sim.run(cfg.steps)
     m = compute_metrics(tmp_path / "r")
     sig = M.read_stream(tmp_path / "r", "signals")
     x = np.column_stack([sig[f"snake0/x{i}"] for i in range(5)])
-    scale = cfg.snake.joint_range / (cfg.control_interval * cfg.snake.max_speed)
+    scale = cfg.body.joint_range / (cfg.control_interval * cfg.body.max_speed)
     assert m["motion_onset_step"] == motion_onset_step(sig["step"], M.joint_speed(x, scale))

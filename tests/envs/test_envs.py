@@ -161,10 +161,10 @@ def test_reset_seeds_np_random_and_refuses_unknown_options():
 
 def test_settings_and_config_keywords():
     env = make(settings={"snake.max_force": 80, "world.floor_friction": 0.5}).unwrapped
-    assert env.config.snake.max_force == 80.0
+    assert env.config.body.max_force == 80.0
     assert np.all(env.model.actuator_forcerange[:, 1] == 80.0)
     assert env.config.world.floor_friction == 0.5
-    cfg = replace_path(scenario("snake"), "snake.n_segments", 4)
+    cfg = replace_path(scenario("snake"), "body.n_segments", 4)
     env = make(config=cfg).unwrapped
     assert env.observation_space.shape == (3,)
     cfg = scenario("stamper-free")

@@ -58,10 +58,10 @@ def test_the_cli_writes_a_run_directory_for_a_model_file(tmp_path, capsys):
     for name in ("config.toml", "model.xml", "meta.json", "metrics.json", "mujoco_warnings.json"):
         assert (out / name).is_file(), name
     cfg = tomllib.loads((out / "config.toml").read_text())
-    assert cfg["robot"] == "model" and cfg["scenario"] == "model-half_cheetah"
-    assert cfg["model"]["path"] == str(Path(path).resolve())
-    assert cfg["model"]["sha256"] == file_sha256(path)
-    assert cfg["model"]["sensors"] == "joint_velocity"
+    assert cfg["body"]["robot"] == "model" and cfg["scenario"] == "model-half_cheetah"
+    assert cfg["body"]["path"] == str(Path(path).resolve())
+    assert cfg["body"]["sha256"] == file_sha256(path)
+    assert cfg["body"]["sensors"] == "joint_velocity"
     assert "body0/bthigh" in (out / "model.xml").read_text()
     meta = json.loads((out / "meta.json").read_text())
     agent = meta["agents"][0]
@@ -135,21 +135,21 @@ def test_a_changed_model_file_is_refused_on_resume_and_rerun(tmp_path):
         build_config(str(path), file=file)
     assert main(["resume", str(out), "--steps", "400", "--quiet"]) == 2
     # a new run of the changed file records its new SHA-256
-    assert scenario(str(path)).model.sha256 == file_sha256(path)
+    assert scenario(str(path)).body.sha256 == file_sha256(path)
 
 
 def test_a_model_files_own_settings_apply_to_that_file_only(tmp_path, monkeypatch):
-    from homeokinesis.experiment import config
+    from homeokinesis.robots import model_file
 
     path = tmp_path / "swimmer.xml"
     shutil.copy(gym_model("swimmer"), path)
     monkeypatch.setitem(
-        config.MODEL_DEFAULTS, file_sha256(path), ("swimmer", {"model.motor_scale": 0.5})
+        model_file.MODEL_DEFAULTS, file_sha256(path), ("swimmer", {"model.motor_scale": 0.5})
     )
-    assert scenario(str(path)).model.motor_scale == 0.5
-    assert build_config(str(path), settings=[("model.motor_scale", "0.8")]).model.motor_scale == 0.8
+    assert scenario(str(path)).body.motor_scale == 0.5
+    assert build_config(str(path), settings=[("model.motor_scale", "0.8")]).body.motor_scale == 0.8
     path.write_text(path.read_text() + "\n")  # another file: not the same SHA-256
-    assert scenario(str(path)).model.motor_scale == 1.0
+    assert scenario(str(path)).body.motor_scale == 1.0
 
 
 def test_list_model_prints_the_wiring(capsys):

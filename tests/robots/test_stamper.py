@@ -391,7 +391,8 @@ def test_config_is_frozen_with_help_on_every_field() -> None:
 
 
 def _corner_world_and_pose() -> tuple[WorldConfig, tuple[float, float], float]:
-    from homeokinesis.experiment.config import CORNER, CORNER_DISTANCE, scenario
+    from homeokinesis.experiment.config import scenario
+    from homeokinesis.robots.stamper import CORNER, CORNER_DISTANCE
 
     d = CORNER_DISTANCE / math.sqrt(2)
     return scenario("stamper").world, (CORNER[0] - d, CORNER[1] - d), math.pi / 4

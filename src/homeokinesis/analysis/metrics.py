@@ -8,8 +8,9 @@ control steps: a logged row stands for ``log_every`` steps, so an episode of row
 Generic metrics are computed for every agent; the snake metrics (motion onset, the C/A
 statistics around it, altitudes, the centre's track) only for agents whose signals have
 the snake observables ``altitude_max`` and ``altitude_min``, each only where its columns
-exist. Unknown robots get the generic metrics. An agent whose body is a model file
-(``robot = "model"``) gets the metrics of any body as well (:func:`model_metrics`).
+exist. A robot's own metrics come from its registry entry (``metrics``, e.g. the
+stamper's, or :func:`model_metrics` for a model file); robots no longer registered get
+the generic metrics.
 """
 
 from __future__ import annotations
@@ -31,8 +32,7 @@ from homeokinesis.analysis.logs import (
     read_stream,
     stream_columns,
 )
-from homeokinesis.analysis.stamper import STAMPER_THRESHOLDS, stamper_metrics
-from homeokinesis.errors import HomeokinesisError
+from homeokinesis.errors import ConfigError, HomeokinesisError
 
 #: Motion onset: the windowed mean of |x| (mean over the joint channels of the absolute
 #: sensor value, i.e. the angular velocities scaled by the maximum speed) must stay
@@ -347,10 +347,9 @@ def compute_metrics(run_dir: str | Path) -> dict:
         p, (ns, nm) = a["prefix"], shapes[a["prefix"]]
         wanted += [f"{p}/x{i}" for i in range(ns)] + [f"{p}/y{i}" for i in range(nm)]
         wanted += [c for c in (f"{p}/E", *(f"{p}/{o}" for o in _OBSERVABLES)) if c in names]
-        if a.get("robot") == "model":
-            wanted += [c for c in (f"{p}/{o}" for o in MODEL_OBSERVABLES) if c in names]
-            joints = (a.get("characterization") or {}).get("joints") or []
-            wanted += [j["qpos_column"] for j in joints if j.get("qpos_column") in names]
+        entry = _entry(a)
+        if entry is not None and entry.metric_columns is not None:
+            wanted += [c for c in entry.resolve("metric_columns")(a, names) if c in names]
     sig = read_stream(run_dir, "signals", list(dict.fromkeys(wanted)))
     par = read_stream(run_dir, "params") if has_stream(run_dir, "params") else None
     steps = sig["step"]
@@ -370,13 +369,11 @@ def compute_metrics(run_dir: str | Path) -> dict:
     scale = speed_scale(run_dir, log_every)
     for a in agents:
         res = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every, scale)
-        if a.get("robot") == "stamper":
-            res.update(stamper_metrics(a, sig, par, meta, log_every))
-            out["thresholds"] = {**THRESHOLDS, **STAMPER_THRESHOLDS}
-        if a.get("robot") == "model":
-            control_interval = float(meta.get("control_interval") or 0.01)
-            res.update(model_metrics(a, sig, log_every, control_interval, run_dir))
-            out["thresholds"] = {**THRESHOLDS, **MODEL_THRESHOLDS}
+        entry = _entry(a)
+        if entry is not None and entry.metrics is not None:
+            res.update(entry.resolve("metrics")(a, sig, par, meta, run_dir))
+        if entry is not None and entry.thresholds is not None:
+            out["thresholds"] = {**out["thresholds"], **entry.resolve("thresholds")}
         out["agents"][a["prefix"]] = res
     pairs = {m.group(1): sig[m.group(0)] for c in wanted if (m := _CONTACTS.fullmatch(c))}
     if pairs:
@@ -385,6 +382,16 @@ def compute_metrics(run_dir: str | Path) -> dict:
         for key, value in out["agents"][agents[0]["prefix"]].items():
             out.setdefault(key, value)
     return _jsonable(out)
+
+
+def _entry(agent: dict):
+    """The registry entry of an agent's robot (meta.json), None for one not registered."""
+    from homeokinesis.robots.registry import robot_entry
+
+    try:
+        return robot_entry(str(agent.get("robot")))
+    except ConfigError:
+        return None
 
 
 def write_metrics(run_dir: str | Path) -> dict:
@@ -441,8 +448,10 @@ def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
         return None
     with open(path, "rb") as fh:
         cfg = tomllib.load(fh)
-    snake = cfg.get("snake", {})
-    if cfg.get("robot") != "snake" or snake.get("sensors", "velocity") != "angle":
+    from homeokinesis.experiment.config import upgrade_mapping
+
+    snake = upgrade_mapping(cfg).get("body", {})
+    if snake.get("robot") != "snake" or snake.get("sensors", "velocity") != "angle":
         return None
     if log_every != 1:
         raise HomeokinesisError(
@@ -559,6 +568,25 @@ def range_visited(q: np.ndarray, lo: float, hi: float, bins: int = RANGE_BINS) -
         return math.nan
     k = np.clip(np.floor((q - lo) / (hi - lo) * bins), 0, bins - 1).astype(np.int64)
     return float(len(np.unique(k)) / bins)
+
+
+def model_metric_columns(agent: dict, names: list[str]) -> list[str]:
+    """The signal columns :func:`model_metrics` reads: the root's observables and the
+    actuated joints' positions."""
+    p = agent["prefix"]
+    joints = (agent.get("characterization") or {}).get("joints") or []
+    return [f"{p}/{o}" for o in MODEL_OBSERVABLES] + [
+        j["qpos_column"] for j in joints if j.get("qpos_column")
+    ]
+
+
+def model_run_metrics(
+    agent: dict, sig: dict, par: dict | None, meta: dict, run_dir: str | Path
+) -> dict:
+    """:func:`model_metrics` as a robot registry entry calls it."""
+    log_every = int(meta.get("log_every", 1) or 1)
+    control_interval = float(meta.get("control_interval") or 0.01)
+    return model_metrics(agent, sig, log_every, control_interval, run_dir)
 
 
 def model_metrics(

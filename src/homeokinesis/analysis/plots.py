@@ -103,16 +103,11 @@ def make_plots(run_dir: str | Path) -> list[Path]:
         written.append(_figure7(out_dir, p, par["step"], C, A, meta))
     if snake and track_agents:
         written.append(_figure8(out_dir, p, steps, sig, track_agents))
-    if first.get("robot") == "stamper":
-        from homeokinesis.analysis.stamper import plot_stamper
+    from homeokinesis.analysis.metrics import _entry
 
-        hcols = [f"{p}/h{i}" for i in range(nm)]
-        spar = None
-        if has_stream(run_dir, "params") and set(pcols[: nm * ns] + hcols) <= set(
-            stream_columns(run_dir, "params")
-        ):
-            spar = read_stream(run_dir, "params", pcols[: nm * ns] + hcols)
-        written += plot_stamper(out_dir, first, sig, spar, meta)
+    entry = _entry(first)
+    if entry is not None and entry.plots is not None:
+        written += entry.resolve("plots")(out_dir, first, run_dir, meta)
     return written
 
 

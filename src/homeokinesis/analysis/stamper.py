@@ -70,6 +70,18 @@ def dominant_frequency(x: np.ndarray, dt: float) -> float | None:
     return float(freqs[int(np.argmax(power))])
 
 
+def stamper_metric_columns(agent: dict, names: list[str]) -> list[str]:
+    """The signal columns :func:`stamper_metrics` reads besides the generic ones."""
+    return [f"{agent['prefix']}/{o}" for o in ("trunk_x", "trunk_y", "tilt_x", "tilt_y")]
+
+
+def stamper_run_metrics(
+    agent: dict, sig: dict, par: dict | None, meta: dict, run_dir: str | Path
+) -> dict:
+    """:func:`stamper_metrics` as the robot registry entry calls it."""
+    return stamper_metrics(agent, sig, par, meta, int(meta.get("log_every", 1) or 1))
+
+
 def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_every: int) -> dict:
     """The stamper's metrics (see the README) for one agent of a run."""
     p = agent["prefix"]
@@ -176,6 +188,21 @@ def _phase_bounds(steps: np.ndarray, meta: dict) -> list[tuple[int, int]]:
     cuts = [int(np.searchsorted(steps, s)) for s in events if 0 < s <= int(steps[-1])]
     edges = [0, *cuts, len(steps)]
     return [(edges[i], edges[i + 1]) for i in range(len(edges) - 1)]
+
+
+def stamper_plots(out_dir: Path, agent: dict, run_dir: Path, meta: dict) -> list[Path]:
+    """Figures 2 and 3 of a run's stamper agent, read from the run's logs."""
+    from homeokinesis.analysis.logs import has_stream, read_stream, stream_columns
+
+    p = agent["prefix"]
+    ns, nm = int(agent["n_sensors"]), int(agent["n_motors"])
+    sig = read_stream(run_dir, "signals", [f"{p}/x{i}" for i in range(ns)])
+    cols = [f"{p}/C{i}_{j}" for i in range(nm) for j in range(ns)]
+    cols += [f"{p}/h{i}" for i in range(nm)]
+    par = None
+    if has_stream(run_dir, "params") and set(cols) <= set(stream_columns(run_dir, "params")):
+        par = read_stream(run_dir, "params", cols)
+    return plot_stamper(out_dir, agent, sig, par, meta)
 
 
 def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: dict) -> list[Path]:

@@ -34,9 +34,8 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from homeokinesis.config import replace_path
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment.config import RunConfig
+from homeokinesis.experiment.config import RunConfig, set_setting
 from homeokinesis.experiment.config import scenario as scenario_config
 from homeokinesis.experiment.runner import make_robot
 from homeokinesis.robots.base import Robot
@@ -94,7 +93,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
             "stamper-free", ...), unless ``config`` is given.
         config: a whole :class:`RunConfig` to use instead of the scenario's.
         settings: dotted settings applied to the config with
-            :func:`homeokinesis.config.replace_path`, e.g. ``{"snake.max_force": 80,
+            :func:`homeokinesis.experiment.config.set_setting`, e.g. ``{"snake.max_force": 80,
             "world.floor_friction": 0.5}`` (Python values, coerced where lossless).
         reward: "none": 0.0 every step (self-organisation needs no reward); "forward":
             the displacement of the robot's centre along +x during the step, m (the mean
@@ -163,7 +162,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
                     f"{{'snake.max_force': 80}}, got {type(settings).__name__}"
                 )
             for key, value in settings.items():
-                cfg = replace_path(cfg, key, value)
+                cfg = set_setting(cfg, key, value)
         if cfg.events:
             raise ConfigError(
                 f"the env does not play scripted events; this config has {len(cfg.events)} "

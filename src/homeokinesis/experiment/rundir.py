@@ -7,89 +7,86 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
-import math
 import platform
 import subprocess
 import sys
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import mujoco
 import numpy as np
+import tomli_w
 
 from homeokinesis import __version__
 from homeokinesis.config import from_mapping, to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment.config import RunConfig
+from homeokinesis.experiment.config import RunConfig, upgrade_mapping
 from homeokinesis.experiment.runner import Simulation, latest_checkpoint, progress_printer
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a JSON string is a valid TOML basic string
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
 def to_toml(mapping: dict[str, Any]) -> str:
-    """Nested dicts (tables), lists of dicts (arrays of tables) and scalars as TOML."""
-    lines: list[str] = []
+    """Nested dicts (tables), lists of dicts (arrays of tables) and scalars as TOML.
 
-    def table(d: dict[str, Any], path: list[str]) -> None:
-        # TOML has no null: an unset optional setting is left out and reads back as its
-        # default, which is None for every optional field
-        scalars = {
-            k: v
-            for k, v in d.items()
-            if v is not None and not _is_table(v) and not _is_table_array(v)
-        }
-        for k, v in scalars.items():
-            lines.append(f"{k} = {_toml_value(v)}")
-        for k, v in d.items():
-            if _is_table(v):
-                lines.append("")
-                lines.append(f"[{'.'.join([*path, k])}]")
-                table(v, [*path, k])
-        for k, v in d.items():
-            if _is_table_array(v):
-                for item in v:
-                    lines.append("")
-                    lines.append(f"[[{'.'.join([*path, k])}]]")
-                    table(item, [*path, k])
+    TOML has no null: a None value is left out of its table and reads back as its
+    default, which is None for every optional setting. Written by tomli-w, which writes a
+    float as its shortest repr, so every float and int reads back exactly.
+    """
+    return tomli_w.dumps(_toml_value(mapping))
 
-    table(mapping, [])
-    return "\n".join(lines).lstrip("\n") + "\n"
+
+def _toml_value(v: Any) -> Any:
+    """``v`` with None left out of its tables and tuples made lists, for tomli-w."""
+    if _is_table(v):
+        return {k: _toml_value(x) for k, x in v.items() if x is not None}
+    if isinstance(v, list | tuple):
+        if any(x is None for x in v):
+            raise TypeError(f"cannot write None inside an array to TOML: {v!r}")
+        return [_toml_value(x) for x in v]
+    return v
 
 
 def _is_table(v: Any) -> bool:
-    return isinstance(v, dict)
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and len(v) > 0 and all(isinstance(x, dict) for x in v)
+    return isinstance(v, Mapping)
 
 
 def load_config_file(path: Path) -> dict[str, Any]:
-    """A TOML config file as a mapping (validated later by RunConfig)."""
+    """A TOML config file as a mapping (validated later by RunConfig).
+
+    Raises:
+        ConfigError: one line naming the file: it does not exist, is a directory, cannot
+            be read, is binary or not UTF-8 text, or is not valid TOML.
+    """
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        data = Path(path).read_bytes()
     except FileNotFoundError:
         raise ConfigError(f"config file {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    except IsADirectoryError:
+        raise ConfigError(f"config file {path} is a directory, not a TOML file") from None
+    except PermissionError:
+        raise ConfigError(f"config file {path} cannot be read: permission denied") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc.strerror or exc}") from None
+    if b"\0" in data:
+        raise ConfigError(
+            f"config file {path} is a binary file (a NUL byte at offset {data.index(0)}), "
+            "not a TOML text file"
+        )
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"config file {path} is not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+            f"{exc.start}); TOML files are UTF-8"
+        ) from None
+    try:
+        return tomllib.loads(text)
+    except (ValueError, RecursionError) as exc:
+        # TOMLDecodeError is a ValueError, as is an integer of more than 4300 digits;
+        # the parser recurses once per level of nested arrays
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise ConfigError(f"config file {path} is not valid TOML: {reason}") from None
 
 
 def git_revision() -> str | None:
@@ -141,19 +138,14 @@ def _meta(cfg: RunConfig, sim: Simulation) -> dict[str, Any]:
                 "channel_names": list(a.robot.joint_names),
                 "observable_names": list(a.robot.observable_names),
                 # e.g. the stamper's free-swing eigenfrequencies (controller off)
-                "characterization": _characterize(a.robot, cfg),
+                "characterization": sim.world.characterize(i),
             }
-            for a in sim.agents
+            for i, a in enumerate(sim.agents)
         ],
         "events": [to_mapping(e) for e in cfg.events],
         "signal_columns": sim.signal_columns,
         "param_columns": sim.param_columns,
     }
-
-
-def _characterize(robot: Any, cfg: RunConfig) -> dict[str, Any]:
-    probe = getattr(robot, "characterize", None)
-    return probe(cfg.world) if probe is not None else {}
 
 
 def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:
@@ -170,7 +162,9 @@ def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:
     out.mkdir(parents=True, exist_ok=True)
     sim = Simulation(cfg, out)
     (out / "config.toml").write_text(to_toml(to_mapping(cfg)))
-    (out / "model.xml").write_text(sim.model_xml())
+    description = sim.model_xml()
+    if description is not None:
+        (out / "model.xml").write_text(description)
     (out / "meta.json").write_text(json.dumps(_meta(cfg, sim), indent=2))
     return sim
 
@@ -180,7 +174,7 @@ def read_config(run_dir: Path) -> RunConfig:
     path = Path(run_dir) / "config.toml"
     if not path.exists():
         raise HomeokinesisError(f"{run_dir} is not a run directory (no config.toml)")
-    return from_mapping(RunConfig, load_config_file(path))
+    return from_mapping(RunConfig, upgrade_mapping(load_config_file(path)))
 
 
 def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation:

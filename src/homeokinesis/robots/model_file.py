@@ -9,12 +9,12 @@ Motors
     Every actuator of the model, in the model's order. The controller's y in [-1, 1] is
     mapped linearly onto the actuator's ``ctrlrange``: ``ctrl = mid + y * half`` with
     ``mid``, ``half`` the range's centre and half-width. An actuator without a ctrlrange
-    (``ctrllimited`` false) gets ``ctrl = y``, the raw [-1, 1]. ``model.motor_scale``
+    (``ctrllimited`` false) gets ``ctrl = y``, the raw [-1, 1]. ``body.motor_scale``
     (default 1) narrows every range about its centre: ``ctrl = mid + motor_scale * y *
     half``, for bodies whose actuators are too strong for what one wants to see. A model
     without actuators is refused.
 
-Sensors (``model.sensors``)
+Sensors (``body.sensors``)
     * ``"joint_velocity"`` (default): the velocity of each actuated joint (the joint of
       every actuator with a joint transmission, in actuator order, each joint once),
       ``x = qdot / model.speed`` (rad/s for hinges, m/s for slides; default 10), so that
@@ -53,7 +53,7 @@ Physics
     and bodies (and checked: every body's mass must equal the file's own compile).
 
 Floor
-    ``model.floor = "auto"`` (default): a model that brings a floor (a plane or height
+    ``body.floor = "auto"`` (default): a model that brings a floor (a plane or height
     field directly in its world body) keeps it and the world adds none (the
     ``world.floor_*`` settings then do not apply); a model without one gets the world's
     floor. ``"world"``: the model's floor is removed and the world's is used. With several
@@ -73,6 +73,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+import os
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,6 +85,7 @@ import numpy as np
 from homeokinesis.config import param, validate
 from homeokinesis.errors import ConfigError, ModelError
 from homeokinesis.robots.base import Robot
+from homeokinesis.robots.registry import RobotEntry
 
 SENSOR_CHOICES = ("joint_velocity", "joint_position", "actuator_length", "sensordata")
 #: the forms of an entry of an explicit list of sensors (besides a bare sensor name)
@@ -163,6 +165,7 @@ class ModelConfig:
     the file itself, not files it includes or the meshes and textures it loads.
     """
 
+    robot: str = param("model", "the robot: a MuJoCo model file", choices=("model",))
     path: str = param("", "the MJCF model file (.xml) of the body; stored as an absolute path")
     sha256: str = param(
         "",
@@ -202,30 +205,30 @@ class ModelConfig:
     start_yaw: float = param(0.0, "rotation of the whole model about the vertical, rad")
 
     def __post_init__(self) -> None:
-        validate(self, context="model")
+        validate(self, context="body")
         if isinstance(self.sensors, str) and self.sensors not in SENSOR_CHOICES:
             raise ConfigError(
-                f"model.sensors = {self.sensors!r} is not valid; choose one of: "
+                f"body.sensors = {self.sensors!r} is not valid; choose one of: "
                 + ", ".join(repr(c) for c in SENSOR_CHOICES)
                 + ", or a list of names"
             )
         if isinstance(self.sensors, tuple) and not self.sensors:
-            raise ConfigError("model.sensors is an empty list; name at least one sensor")
+            raise ConfigError("body.sensors is an empty list; name at least one sensor")
         if not all(math.isfinite(v) for v in (*self.start_pos, self.start_yaw)):
             raise ConfigError(
-                f"model.start_pos and start_yaw must be finite, got {self.start_pos} and "
+                f"body.start_pos and start_yaw must be finite, got {self.start_pos} and "
                 f"{self.start_yaw}"
             )
         if not self.path:
             if self.sha256:
-                raise ConfigError("model.sha256 is set but model.path is empty")
+                raise ConfigError("body.sha256 is set but body.path is empty")
             return
         path = Path(self.path).expanduser().resolve()
         object.__setattr__(self, "path", str(path))
         digest = file_sha256(path)
         if self.sha256 and self.sha256 != digest:
             raise ConfigError(
-                f"model.path: {path} has changed since this run was set up: its SHA-256 is "
+                f"body.path: {path} has changed since this run was set up: its SHA-256 is "
                 f"now {digest}, the run recorded {self.sha256}; restore the file, or start "
                 f"a new run from it (homeokinesis run {path})"
             )
@@ -241,11 +244,11 @@ def file_sha256(path: str | Path) -> str:
     """
     path = Path(path)
     if not path.exists():
-        raise ConfigError(f"model.path: {path} does not exist")
+        raise ConfigError(f"body.path: {path} does not exist")
     if not path.is_file():
-        raise ConfigError(f"model.path: {path} is not a file")
+        raise ConfigError(f"body.path: {path} is not a file")
     if path.suffix.lower() != ".xml":
-        raise ConfigError(f"model.path: {path} is not an MJCF model file (expected a .xml file)")
+        raise ConfigError(f"body.path: {path} is not an MJCF model file (expected a .xml file)")
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -336,7 +339,7 @@ def load_spec(path: str | Path) -> mujoco.MjSpec:
             warnings.simplefilter("ignore")
             spec = mujoco.MjSpec.from_file(str(path))
     except ValueError as exc:
-        raise ConfigError(f"model.path: {path} is not valid MJCF: {_one_line(exc)}") from None
+        raise ConfigError(f"body.path: {path} is not valid MJCF: {_one_line(exc)}") from None
     _name_unnamed(spec)
     _apply_total_mass(spec, path)
     return spec
@@ -385,7 +388,7 @@ def _compile_alone(spec: mujoco.MjSpec, path: str | Path) -> mujoco.MjModel:
             warnings.simplefilter("ignore")
             return spec.compile()
     except ValueError as exc:
-        raise ConfigError(f"model.path: MuJoCo cannot compile {path}: {_one_line(exc)}") from None
+        raise ConfigError(f"body.path: MuJoCo cannot compile {path}: {_one_line(exc)}") from None
 
 
 def _apply_total_mass(spec: mujoco.MjSpec, path: str | Path) -> None:
@@ -434,7 +437,7 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
     if m.nu == 0:
         joints = [m.joint(j).name or "(unnamed)" for j in range(m.njnt)]
         raise ConfigError(
-            f"model.path: {path} has no actuators: the controller needs at least one to drive "
+            f"body.path: {path} has no actuators: the controller needs at least one to drive "
             f"(the model has {m.njnt} joints: {', '.join(joints) or 'none'})"
         )
     motors = []
@@ -466,7 +469,7 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
         )
     tops = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
     if not tops:
-        raise ConfigError(f"model.path: {path} has no bodies")
+        raise ConfigError(f"body.path: {path} has no bodies")
     moving = [b for b in tops if m.body_jntnum[b] > 0]
     root = moving[0] if moving else tops[0]
     adr, num = int(m.body_jntadr[root]), int(m.body_jntnum[root])
@@ -538,7 +541,7 @@ def _joint_velocity(m: mujoco.MjModel, j: int, speed: float, path: str) -> Senso
     name = m.joint(j).name
     if int(m.jnt_type[j]) not in (_HINGE, _SLIDE):
         raise ConfigError(
-            f"model.sensors: joint {name} of {path} is a "
+            f"body.sensors: joint {name} of {path} is a "
             f"{_JOINT_TYPES[int(m.jnt_type[j])]} joint; joint_velocity senses hinge and slide "
             "joints only"
         )
@@ -553,7 +556,7 @@ def _joint_position(m: mujoco.MjModel, j: int, path: str) -> SensorChannel:
     kind = int(m.jnt_type[j])
     if kind not in (_HINGE, _SLIDE):
         raise ConfigError(
-            f"model.sensors: joint {name} of {path} is a {_JOINT_TYPES[kind]} joint; "
+            f"body.sensors: joint {name} of {path} is a {_JOINT_TYPES[kind]} joint; "
             "joint_position senses hinge and slide joints only"
         )
     if m.jnt_limited[j]:
@@ -563,7 +566,7 @@ def _joint_position(m: mujoco.MjModel, j: int, path: str) -> SensorChannel:
         return SensorChannel(name, "joint_position", "qpos", "joint", name, 0, mid, half, rule)
     if kind == _SLIDE:
         raise ConfigError(
-            f"model.sensors: slide joint {name} of {path} has no range, so joint_position "
+            f"body.sensors: slide joint {name} of {path} has no range, so joint_position "
             "cannot scale it; give it a range in the model, or sense it with joint_velocity"
         )
     return SensorChannel(
@@ -588,7 +591,7 @@ def _actuator_length(m: mujoco.MjModel, i: int, path: str) -> SensorChannel:
         rule = f"(gear {gear:g} x q) / ({abs(gear):g} pi): joint without range"
     else:
         raise ConfigError(
-            f"model.sensors: actuator {name} of {path} has no lengthrange and no joint range "
+            f"body.sensors: actuator {name} of {path} has no lengthrange and no joint range "
             "to scale its length by; sense it another way (joint_velocity, sensordata)"
         )
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
@@ -648,7 +651,7 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
             if int(m.actuator_trntype[i]) not in _JOINT_TRN:
                 trn = _TRN_NAMES.get(int(m.actuator_trntype[i]), "?")
                 raise ConfigError(
-                    f"model.sensors = {choice!r} senses the actuated joints, but actuator "
+                    f"body.sensors = {choice!r} senses the actuated joints, but actuator "
                     f"{m.actuator(i).name} of {path} drives a {trn}; choose 'actuator_length', "
                     "'sensordata' or a list of names"
                 )
@@ -661,7 +664,7 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
     if choice == "sensordata":
         if m.nsensor == 0:
             raise ConfigError(
-                f"model.sensors = 'sensordata', but {path} has no sensors of its own; choose "
+                f"body.sensors = 'sensordata', but {path} has no sensors of its own; choose "
                 "one of: 'joint_velocity', 'joint_position', 'actuator_length'"
             )
         return [c for s in range(m.nsensor) for c in _model_sensor(m, s)]
@@ -672,13 +675,13 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
             s = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, entry)
             if s < 0:
                 raise ConfigError(
-                    f"model.sensors: {path} has no sensor {entry!r}; {_valid_names(m)}"
+                    f"body.sensors: {path} has no sensor {entry!r}; {_valid_names(m)}"
                 )
             out += _model_sensor(m, s)
         elif kind in ("joint_velocity", "joint_position"):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             if j < 0:
-                raise ConfigError(f"model.sensors: {path} has no joint {name!r}; {_valid_names(m)}")
+                raise ConfigError(f"body.sensors: {path} has no joint {name!r}; {_valid_names(m)}")
             if kind == "joint_velocity":
                 out.append(_joint_velocity(m, j, config.speed, path))
             else:
@@ -687,11 +690,11 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
             i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
             if i < 0:
                 raise ConfigError(
-                    f"model.sensors: {path} has no actuator {name!r}; {_valid_names(m)}"
+                    f"body.sensors: {path} has no actuator {name!r}; {_valid_names(m)}"
                 )
             out.append(_actuator_length(m, i, path))
         else:
-            raise ConfigError(f"model.sensors: {entry!r} is not a valid entry; {_valid_names(m)}")
+            raise ConfigError(f"body.sensors: {entry!r} is not a valid entry; {_valid_names(m)}")
     return out
 
 
@@ -699,7 +702,7 @@ def describe_wiring(config: ModelConfig) -> list[str]:
     """Lines saying what a run of ``config`` wires and keeps (``homeokinesis list --model``)."""
     info = inspect_model(config)
     lines = [f"model {info.path} ({info.model_name or 'unnamed'}), sha256 {config.sha256}"]
-    scale = "" if config.motor_scale == 1 else f" (x model.motor_scale {config.motor_scale:g})"
+    scale = "" if config.motor_scale == 1 else f" (x body.motor_scale {config.motor_scale:g})"
     lines.append(f"motors ({len(info.motors)}): y in [-1, 1] onto each actuator's ctrlrange{scale}")
     for i, mo in enumerate(info.motors):
         rng = (
@@ -711,7 +714,7 @@ def describe_wiring(config: ModelConfig) -> list[str]:
             f"  y{i:<3} {mo.name:<20} {mo.transmission} {mo.target:<20} ctrlrange {rng}"
             f"{'' if mo.gear == 1 else f', gear {mo.gear:g}'}"
         )
-    lines.append(f"sensors ({len(info.sensors)}, model.sensors = {config.sensors!r}):")
+    lines.append(f"sensors ({len(info.sensors)}, body.sensors = {config.sensors!r}):")
     for i, s in enumerate(info.sensors):
         what = f"{s.source} of {s.obj} {s.element}"
         lines.append(f"  x{i:<3} {s.name:<20} {what:<36} scale: {s.rule}")
@@ -728,7 +731,7 @@ def describe_wiring(config: ModelConfig) -> list[str]:
         names = ", ".join(n or "(unnamed)" for n in info.model_floor)
         lines.append(f"floor: the model's ({names}); the world.floor_* settings do not apply")
     elif info.model_floor:
-        lines.append("floor: the world's (model.floor = 'world' removes the model's)")
+        lines.append("floor: the world's (body.floor = 'world' removes the model's)")
     else:
         lines.append("floor: the world's (the model has none)")
     lines.append(
@@ -750,7 +753,7 @@ class ModelFile(Robot):
     Args:
         config: the model file and its wiring settings.
         prefix: the agent's name; every element of the model is named ``{prefix}/{name}``.
-        keep_floor: whether this copy keeps the model's floor (``model.floor = "auto"``);
+        keep_floor: whether this copy keeps the model's floor (``body.floor = "auto"``);
             with several agents only the first does.
 
     Attributes:
@@ -770,7 +773,7 @@ class ModelFile(Robot):
         if not prefix or "/" in prefix:
             raise ConfigError(f"prefix must be a non-empty name without '/', got {prefix!r}")
         if not config.path:
-            raise ConfigError("robot 'model' needs model.path, the MJCF file of the body")
+            raise ConfigError("robot 'model' needs body.path, the MJCF file of the body")
         self.config = config
         self.prefix = prefix
         self.keep_floor = keep_floor
@@ -1025,3 +1028,117 @@ def _as_slice(indices: np.ndarray) -> slice | None:
     if np.array_equal(indices, np.arange(start, start + len(indices))):
         return slice(start, start + len(indices))
     return None
+
+
+# ---- registration: a model file's scenario, metrics and columns ---------------------------
+
+
+def is_model_path(name: str) -> bool:
+    """True when a scenario argument names a model file rather than a scenario."""
+    return name.lower().endswith(".xml") or os.sep in name or Path(name).exists()
+
+
+def _model_controller() -> Any:
+    # The paper rule as in the snake scenario (A = I, C diagonal with small entries,
+    # updates clipped to 0.005 per step), a start that suits any body whose sensor i
+    # answers motor i (the default wiring pairs each actuator with its joint's velocity).
+    # Measured with Gymnasium's ant, half_cheetah and swimmer, seeds 0-2, 50 000 steps
+    # each: all come alive (motion onset at steps 0-26, 63-80 and 256-415), no MuJoCo
+    # warnings, finite parameters (max |C| 1.1-6.4), flips 0.08-0.19 %.
+    from homeokinesis.controllers import HomeokineticConfig
+
+    return HomeokineticConfig(init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005)
+
+
+#: Settings for particular model files, by the file's SHA-256 (only that exact file gets
+#: them: an edited copy is another model), as ``(file name, {dotted path: value})``,
+#: applied by :func:`model_scenario` before any --set. Empty: the three Gymnasium models
+#: measured all come alive with the defaults.
+MODEL_DEFAULTS: dict[str, tuple[str, dict[str, Any]]] = {}
+
+
+def model_scenario(path: str) -> Any:
+    """The run of the MJCF file ``path`` as the body of one agent, ``body0``.
+
+    The default controller (the paper rule, as the snake's), the file's own settings if
+    it is in :data:`MODEL_DEFAULTS`, and a tracking camera at a distance that fits the
+    body.
+
+    Raises:
+        ConfigError: the file is missing, not MJCF, has no actuators, ... (ModelConfig).
+    """
+    from homeokinesis.experiment.config import Placement, RunConfig, set_setting
+    from homeokinesis.robots.world import WorldConfig
+
+    model = ModelConfig(path=path)
+    info = inspect_model(model)
+    camera = round(min(20.0, max(1.5, 3.5 * info.extent)), 2)
+    cfg = RunConfig(
+        scenario=f"model-{Path(model.path).stem}",
+        body=model,
+        agents=(Placement(prefix="body0"),),
+        world=WorldConfig(camera_distance=camera),
+        controller=_model_controller(),
+    )
+    for key, value in MODEL_DEFAULTS.get(model.sha256, ("", {}))[1].items():
+        cfg = set_setting(cfg, key, value)
+    return cfg
+
+
+def _parse(argument: str) -> Any:
+    return model_scenario(argument) if is_model_path(argument) else None
+
+
+def _check(cfg: Any) -> None:
+    """A run config's model: a file is given, and scripted moves need a free root."""
+    if not cfg.body.path:
+        raise ConfigError(
+            "robot 'model' needs body.path, the MJCF file of the body "
+            "(or run the file itself: homeokinesis run FILE.xml)"
+        )
+    info = inspect_model(cfg.body)
+    for e in cfg.events:
+        if e.kind == "move_body" and not info.free_root:
+            joints = ", ".join(f"{n} ({t})" for n, t in info.root_joints) or "none"
+            raise ConfigError(
+                f"event move_body at step {e.step}: {Path(info.path).name} is not "
+                f"free-floating (its root body {info.root_body} has the joints {joints}, "
+                "not a free joint), so it cannot be moved; move_body needs a model whose "
+                "root body has a free joint"
+            )
+
+
+def _mujoco_world(cfg: Any) -> Any:
+    from homeokinesis.worlds.mujoco import MujocoWorld
+
+    return MujocoWorld(cfg)
+
+
+ROBOT = RobotEntry(
+    name="model",
+    description="any MuJoCo model file (MJCF) as the body (`homeokinesis run FILE.xml`)",
+    config=ModelConfig,
+    world=_mujoco_world,
+    # only the first agent keeps the model's own floor
+    make_body=lambda config, prefix, index: ModelFile(config, prefix=prefix, keep_floor=index == 0),
+    parse=_parse,
+    parse_help="the path of a MuJoCo model file (.xml)",
+    check=_check,
+    metrics="homeokinesis.analysis.metrics:model_run_metrics",
+    metric_columns="homeokinesis.analysis.metrics:model_metric_columns",
+    thresholds="homeokinesis.analysis.metrics:MODEL_THRESHOLDS",
+    summary=(
+        ("onset", "motion_onset_step"),
+        ("displacement", "root_displacement"),
+        ("path", "root_path_length"),
+        ("area", "root_area_covered"),
+        ("height mean", "root_height.mean"),
+        ("upside down", "upside_down_fraction"),
+        ("range visited", "joint_range_visited_mean"),
+        ("flip", "flip_fraction"),
+        ("sat max", "saturation_fraction_max"),
+        ("nonfinite", "nonfinite_params"),
+        ("max |C|", "param_abs_max.C"),
+        ("warnings", "mujoco_warnings_total"),
+    ),
+)

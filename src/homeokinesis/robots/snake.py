@@ -31,14 +31,17 @@ segment centre heights (paper, Figure 8: 0.1 m lying, 0.5 m upright).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from homeokinesis.errors import ConfigError, ModelError
 from homeokinesis.robots.base import Robot
+from homeokinesis.robots.registry import RobotEntry, Scenario
 
 _AXES = {"pitch": (0.0, 1.0, 0.0), "yaw": (0.0, 0.0, 1.0)}
 _JOINT_AXES_CHOICES = ("alternating", "pitch", "yaw")
@@ -54,6 +57,9 @@ class SnakeConfig:
     a few 10 ms steps and whose pitch joints can lift one to three segments.
     """
 
+    robot: str = field(
+        default="snake", metadata={"help": "the robot: the paper's snake", "choices": ("snake",)}
+    )
     n_segments: int = field(default=6, metadata={"help": "number of capsule segments (paper: 6)"})
     segment_length: float = field(
         default=1.0, metadata={"help": "length of one capsule, end to end, m (paper: 1)"}
@@ -491,3 +497,107 @@ def _as_slice(indices: np.ndarray, what: str, prefix: str) -> slice:
     if not np.array_equal(indices, np.arange(start, start + len(indices))):
         raise ModelError(f"snake {prefix!r}: {what} are not contiguous: {indices.tolist()}")
     return slice(start, start + len(indices))
+
+
+# ---- registration: the snake's scenarios, rule settings, metrics and columns ------------
+
+
+def _snake() -> Any:
+    # The paper's snake: 6 segments of 1 m on a plane, centre starting at (-3, 0) (Fig. 8).
+    # Section 4: A diagonal (the servo makes x_{t+1} ~ y_t, so gain 1), C diagonal with
+    # small random entries (0.05-0.15, well below the critical ~1). Every update is
+    # clipped to 0.005 per element and step: at the start L is small and the gradient
+    # huge, so the clip sets the pace. With LpzRobots' 0.1 every element of C jumped by
+    # the full clip in noise-driven directions in the first steps (off-diagonals of
+    # 0.1-0.2 before any motion); with 0.005 the diagonal grows steadily to its critical
+    # value and motion sets in after 370-460 steps (paper: about 500, Figure 6), while
+    # the off-diagonals stay small until then and grow after onset. Measured over seeds
+    # 0-4 in the issue 3 note (0.01: onset 335-389, one seed's off-diagonals larger
+    # before onset than after).
+    from homeokinesis.controllers import HomeokineticConfig
+    from homeokinesis.experiment.config import RunConfig
+
+    return RunConfig(
+        scenario="snake",
+        body=SnakeConfig(),
+        controller=HomeokineticConfig(
+            init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005
+        ),
+    )
+
+
+def _snake_cage() -> Any:
+    # two snakes in a walled cage, each with its own controller (paper, Section 4)
+    from homeokinesis.experiment.config import Placement
+
+    base = _snake()
+    return dataclasses.replace(
+        base,
+        scenario="snake-cage",
+        world=dataclasses.replace(base.world, cage_half_size=5.0),
+        agents=(
+            Placement(prefix="snake0", pos=(0.0, -1.5), yaw=0.0),
+            Placement(prefix="snake1", pos=(0.0, 1.5), yaw=math.pi),
+        ),
+    )
+
+
+def _mujoco_world(cfg: Any) -> Any:
+    from homeokinesis.worlds.mujoco import MujocoWorld
+
+    return MujocoWorld(cfg)
+
+
+ROBOT = RobotEntry(
+    name="snake",
+    description="the paper's snake (Sec. 4): capsules chained by hinges, velocity servos",
+    config=SnakeConfig,
+    world=_mujoco_world,
+    make_body=lambda config, prefix, index: Snake(config, prefix=prefix),
+    scenarios=(
+        Scenario("snake", _snake, "the paper's snake (Sec. 4, Figs. 5-8) on a plane"),
+        Scenario(
+            "snake-cage", _snake_cage, "two snakes in a walled cage, each with its own controller"
+        ),
+    ),
+    rule_defaults={
+        # Sox: LpzRobots' defaults (C = I from the start) bring it alive at once.
+        # DEP learns from sensor velocities and wants position-like sensors and position
+        # servos (Der & Martius 2015): x = joint angle / range, y = target angle / range.
+        # Measured (README): with LpzRobots' timedist 1 the white sensor noise, whose
+        # step-to-step differences are anti-correlated, drove the diagonal of C negative
+        # (-0.92..-0.97) and the motors into a period-2 flip (43-54 % of the steps); at
+        # timedist 2 those differences are uncorrelated and the snake comes alive. Sensor
+        # noise 0.05: with 0.1 one seed of five was thrown into the air by its own
+        # whipping (55 km, MuJoCo's BADQACC) within 200 000 steps; with 0.05 none; 0.02
+        # left one of two seeds flipping. kp 1000, kd 50: with the position servo's 3000
+        # and 100 it flung itself higher (segments 3.9-7.5 m up, seeds 0-4) and with
+        # noise 0.1 was thrown off.
+        "dep": {
+            "body.sensors": "angle",
+            "body.servo": "position",
+            "body.kp": 1000.0,
+            "body.kd": 50.0,
+            "controller.timedist": 2.0,
+            "wiring.sensor_noise.strength": 0.05,
+        },
+    },
+    # its metrics (motion onset, sit-ups, jumps, the centre's track) and Figures 6-8 are
+    # computed for every agent that logs the snake's observables (analysis.metrics)
+    summary=(
+        ("onset", "motion_onset_step"),
+        ("offC before", "c_offdiag_mean_abs.before_onset"),
+        ("offC after", "c_offdiag_mean_abs.after_onset"),
+        ("diagC end", "c_diag_mean.end"),
+        ("offA after", "a_offdiag_mean_abs.after_onset"),
+        ("self-dom", "c_self_coupling_dominant_fraction"),
+        ("sit-ups", "sit_up_count"),
+        ("jumps", "jump_count"),
+        ("highest", "highest_segment_altitude_max"),
+        ("area 10k", "center_area_10000"),
+        ("area 165k", "center_area_165000"),
+        ("path", "center_path_length"),
+        ("flip", "flip_fraction"),
+        ("sat max", "saturation_fraction_max"),
+    ),
+)

@@ -28,16 +28,19 @@ controller off (defaults: roll 1.72 Hz, pitch 2.11 Hz, damping ratios 0.11 and 0
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from homeokinesis.errors import ConfigError, ModelError
 from homeokinesis.robots.base import Robot
-from homeokinesis.robots.world import WorldConfig, build_world
+from homeokinesis.robots.registry import RobotEntry, Scenario
+from homeokinesis.robots.world import Obstacle, WorldConfig, build_world
 
 _mj_ray = mujoco.mj_ray  # looked up once: read_sensors runs every control step
 _mj_kinematics = mujoco.mj_kinematics
@@ -57,6 +60,11 @@ class StamperConfig:
     steps of 10 ms per period, slow enough for the controller to follow within a period,
     fast enough to be excited by a pole that its servos swing in about 0.1 s.
     """
+
+    robot: str = field(
+        default="stamper",
+        metadata={"help": "the robot: the paper's rocking stamper", "choices": ("stamper",)},
+    )
 
     # Semi-axes of the ellipsoidal trunk. Its bottom has radii of curvature b^2/c =
     # 0.25 m across (roll) and a^2/c = 0.36 m along (pitch), so the trunk rocks about
@@ -756,3 +764,136 @@ def sensor_response(
         xk = x[keep] - x[keep].mean(axis=0)
         response[:, j] = 2.0 * (xk.T @ ref) / (len(ref) * amplitude)
     return response
+
+
+# ---- registration: the stamper's scenarios, rule settings, metrics and columns ----------
+
+# The corner of the stamper scenario: two perpendicular walls meeting at CORNER, away from
+# the start. Placed CORNER_DISTANCE from the corner along the diagonal, facing into it, the
+# two infrared rays hit the walls 4.4 cm away (value 0.82) instead of the floor 10 cm
+# away (0.59), and the trunk does not touch the walls at rest (measured; a closer
+# placement touches them).
+CORNER = (4.0, 4.0)
+CORNER_DISTANCE = 0.26
+_WALL_LENGTH, _WALL_THICKNESS, _WALL_HEIGHT = 1.5, 0.05, 0.3
+
+# The paper's Figure 3 runs to about 1000 time units with the corner at 640 and the pull
+# back at 870; we keep those proportions over 30 000 control steps (300 s at 10 ms).
+STAMPER_STEPS = 30_000
+CORNER_STEP = 19_200  # 0.64 of the run
+BACK_STEP = 26_100  # 0.87 of the run
+
+
+def _corner_walls() -> tuple[Obstacle, ...]:
+    cx, cy = CORNER
+    half_l, half_t, half_h = _WALL_LENGTH / 2, _WALL_THICKNESS / 2, _WALL_HEIGHT / 2
+    return (
+        Obstacle(
+            name="corner_wall_a",
+            pos=(cx - half_l, cy + half_t, half_h),
+            size=(half_l, half_t, half_h),
+        ),
+        Obstacle(
+            name="corner_wall_b",
+            pos=(cx + half_t, cy - half_l, half_h),
+            size=(half_t, half_l, half_h),
+        ),
+    )
+
+
+def _stamper_free() -> Any:
+    # Section 3, Figure 2: free space, small random C with det L > 0 (re-drawn otherwise)
+    from homeokinesis.controllers import HomeokineticConfig
+    from homeokinesis.experiment.config import Placement, RunConfig
+
+    return RunConfig(
+        scenario="stamper-free",
+        body=StamperConfig(),
+        steps=STAMPER_STEPS,
+        agents=(Placement(prefix="stamper0"),),
+        world=WorldConfig(obstacles=_corner_walls(), camera_distance=1.6),
+        # Updates clipped to 0.01 per element and step (issue 4 note, seeds 0-4): with
+        # LpzRobots' 0.1 two of five seeds pinned a pole at its limit (a servo saturated
+        # in 61-82 % of the steps) and never rocked for good; with 0.01 all five rock,
+        # near the eigenfrequency, with no lasting saturation; 0.005 lost one seed again.
+        controller=HomeokineticConfig(
+            init="small-random", init_c_scale=0.1, clip_c=0.01, clip_h=0.01
+        ),
+    )
+
+
+def _stamper() -> Any:
+    # Section 3, Figure 3: rocking in free space, put into a corner, pulled back
+    from homeokinesis.experiment.config import Event
+
+    d = CORNER_DISTANCE / math.sqrt(2)
+    base = _stamper_free()
+    return dataclasses.replace(
+        base,
+        scenario="stamper",
+        events=(
+            Event(
+                step=CORNER_STEP,
+                kind="move_body",
+                agent="stamper0",
+                pos=(CORNER[0] - d, CORNER[1] - d),
+                yaw=math.pi / 4,
+            ),
+            Event(step=BACK_STEP, kind="move_body", agent="stamper0", pos=(0.0, 0.0), yaw=0.0),
+        ),
+    )
+
+
+def _mujoco_world(cfg: Any) -> Any:
+    from homeokinesis.worlds.mujoco import MujocoWorld
+
+    return MujocoWorld(cfg)
+
+
+ROBOT = RobotEntry(
+    name="stamper",
+    description="the paper's rocking stamper (Sec. 3): a roly-poly with a pole, two IR sensors",
+    config=StamperConfig,
+    world=_mujoco_world,
+    make_body=lambda config, prefix, index: Stamper(config, prefix=prefix),
+    scenarios=(
+        Scenario(
+            "stamper",
+            _stamper,
+            "the rocking stamper (Sec. 3, Fig. 3): free space, a corner, back",
+        ),
+        Scenario(
+            "stamper-free", _stamper_free, "the rocking stamper in free space (Sec. 3, Fig. 2)"
+        ),
+    ),
+    rule_defaults={
+        # Sox: with LpzRobots' defaults both motors saturate (65-86 % of the steps, seeds
+        # 0-1) and it never rocks: the extended model's S learns the slow IR signals'
+        # persistence (x' ~ S x), L = A g' C + S is then S's and C grows unchecked with h
+        # (|C| ~ 3, h ~ -6). Without the extended model, C starting at 0.1 I and updates
+        # clipped to 0.005 (the paper rule's 0.01 saturated a motor in 4 of 5 seeds) it
+        # rocks near the eigenfrequency (README table).
+        "sox": {
+            "controller.extended_model": False,
+            "controller.init_feedback_strength": 0.1,
+            "controller.clip_controller": 0.005,
+        },
+    },
+    metrics="homeokinesis.analysis.stamper:stamper_run_metrics",
+    metric_columns="homeokinesis.analysis.stamper:stamper_metric_columns",
+    thresholds="homeokinesis.analysis.stamper:STAMPER_THRESHOLDS",
+    plots="homeokinesis.analysis.stamper:stamper_plots",
+    summary=(
+        ("onset", "oscillation_onset_step"),
+        ("corner calm", "calm_steps_after_corner"),
+        ("corner re-onset after", "reonset_delay_after_corner"),
+        ("back calm", "calm_steps_after_back"),
+        ("back re-onset after", "reonset_delay_after_back"),
+        ("dominant Hz", "dominant_frequency"),
+        ("ratio to eigen", "frequency_ratio"),
+        ("amplitude", "rocking_amplitude"),
+        ("displacement", "displacement"),
+        ("flip", "flip_fraction"),
+        ("sat max", "saturation_fraction_max"),
+    ),
+)

@@ -1,0 +1,222 @@
+"""A MuJoCo world: every agent's robot in one MjSpec, with the world's scenery.
+
+Built-in robots and model files alike attach their bodies to one spec
+(:func:`homeokinesis.robots.world.build_world`); the world steps the compiled model by
+``substeps`` physics steps per control step, logs each agent's observables, the contacts
+between agents and the full ``qpos`` (videos are rendered from it), plays the scripted
+moves and obstacle events, and checkpoints ``MjData`` exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import pickle
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from homeokinesis.errors import HomeokinesisError
+from homeokinesis.robots.base import Robot
+from homeokinesis.robots.world import Obstacle, build_world, model_xml
+from homeokinesis.worlds.base import AgentIO, World
+
+OBSTACLE_EVENTS = ("add_obstacle", "move_obstacle", "remove_obstacle")
+
+
+def make_robot(cfg: Any, index: int) -> Robot:
+    """The robot of agent ``index`` of the run config ``cfg``, placed as it says."""
+    from homeokinesis.robots.registry import robot_entry
+
+    place = cfg.agents[index]
+    changes: dict[str, Any] = {}
+    if place.pos is not None:
+        changes["start_pos"] = place.pos
+    if place.yaw is not None:
+        changes["start_yaw"] = place.yaw
+    body = dataclasses.replace(cfg.body, **changes)
+    return robot_entry(cfg.robot).make_body(body, place.prefix, index)
+
+
+def _event_obstacles(cfg: Any) -> list[Obstacle]:
+    """Boxes that events add later: built into the model from the start, hidden."""
+    seen = {o.name for o in cfg.world.obstacles}
+    out = []
+    for e in cfg.events:
+        if e.kind == "add_obstacle" and e.target not in seen:
+            seen.add(e.target)
+            out.append(Obstacle(name=e.target, pos=tuple(e.pos), size=tuple(e.size)))
+    return out
+
+
+class MujocoWorld(World):
+    """The agents' robots in one MuJoCo world, as the run config ``cfg`` says.
+
+    Attributes:
+        spec, model, data: MuJoCo's spec, compiled model and state (``data`` is replaced
+            by :meth:`load`).
+        robots: the agents' robots (the bodies).
+    """
+
+    def __init__(self, cfg: Any) -> None:
+        self.cfg = cfg
+        self.robots = [make_robot(cfg, i) for i in range(len(cfg.agents))]
+        self.bodies = list(self.robots)
+        self._hidden = _event_obstacles(cfg)
+        world = dataclasses.replace(
+            cfg.world, obstacles=tuple(cfg.world.obstacles) + tuple(self._hidden)
+        )
+        self.spec, self.model = build_world(self.robots, world)
+        self.data = mujoco.MjData(self.model)
+        mujoco.mj_forward(self.model, self.data)
+        self._obstacle_geoms = {
+            o.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, o.name)
+            for o in world.obstacles
+        }
+        self._geom_defaults = {
+            g: (
+                int(self.model.geom_contype[g]),
+                int(self.model.geom_conaffinity[g]),
+                float(self.model.geom_rgba[g, 3]),
+            )
+            for g in self._obstacle_geoms.values()
+        }
+        for o in self._hidden:
+            self._set_obstacle_present(o.name, False)
+        robots = self.robots
+        self._pairs = [(a, b) for a in range(len(robots)) for b in range(a + 1, len(robots))]
+        self._geom_agent = self._geom_owner()
+        self.columns = [f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs]
+        self.columns += [f"qpos{k}" for k in range(self.model.nq)]
+
+    # ---- the hot loop's callables ------------------------------------------------------
+    def io(self, index: int, *, fuse: bool) -> AgentIO:
+        robot, data = self.robots[index], self.data
+        linear = robot.linear_io(data) if fuse else None
+        return (
+            functools.partial(robot.read_sensors, data),
+            functools.partial(robot.write_motors, data),
+            linear,
+        )
+
+    def stepper(self) -> Callable[[], None]:
+        return functools.partial(mujoco.mj_step, self.model, self.data, nstep=self.cfg.substeps)
+
+    def logger(
+        self, time: np.ndarray, observables: list[np.ndarray], world: np.ndarray
+    ) -> Callable[[], None]:
+        model, data = self.model, self.data
+        kinematics = mujoco.mj_kinematics
+        observers = [(r.observe_raw, out) for r, out in zip(self.robots, observables)]
+        contacts = world[: len(self._pairs)] if self._pairs else None
+        qpos_row, qpos = world[len(self._pairs) :], data.qpos
+        count = self._count_contacts
+
+        def log() -> None:
+            kinematics(model, data)  # the observables of the state at this step
+            time[0] = data.time
+            for observe_raw, out in observers:
+                observe_raw(data, out)
+            if contacts is not None:
+                count(contacts)
+            qpos_row[:] = qpos
+
+        return log
+
+    def _geom_owner(self) -> np.ndarray:
+        """Agent index of every geom (-1: scenery), for counting contacts between agents."""
+        owner = np.full(self.model.ngeom, -1, dtype=np.int64)
+        for i, r in enumerate(self.robots):
+            for b in r.segment_body_ids:
+                owner[self.model.geom_bodyid == b] = i
+        return owner
+
+    def _count_contacts(self, counts: np.ndarray) -> None:
+        ncon = self.data.ncon
+        counts[:] = 0
+        if ncon == 0:
+            return
+        own = self._geom_agent[self.data.contact.geom[:ncon]]
+        for k, (ia, ib) in enumerate(self._pairs):
+            counts[k] = np.count_nonzero(
+                ((own[:, 0] == ia) & (own[:, 1] == ib)) | ((own[:, 0] == ib) & (own[:, 1] == ia))
+            )
+
+    # ---- events ------------------------------------------------------------------------
+    def _set_obstacle_present(self, name: str, present: bool) -> None:
+        g = self._obstacle_geoms[name]
+        contype, conaff, alpha = self._geom_defaults[g]
+        self.model.geom_contype[g] = contype if present else 0
+        self.model.geom_conaffinity[g] = conaff if present else 0
+        self.model.geom_rgba[g, 3] = alpha if present else 0.0
+
+    def apply_model_event(self, e: Any) -> None:
+        """An obstacle event: it changes the model, not the state (replayed on resume)."""
+        if e.kind in ("add_obstacle", "move_obstacle"):
+            g = self._obstacle_geoms[e.target]
+            self.model.geom_pos[g] = e.pos
+            self.model.geom_size[g] = e.size
+            self._set_obstacle_present(e.target, True)
+        elif e.kind == "remove_obstacle":
+            self._set_obstacle_present(e.target, False)
+
+    def apply_event(self, e: Any) -> None:
+        if e.kind == "move_body":
+            robot = next(r for r in self.robots if r.prefix == e.agent)
+            self.move_robot(robot, e.pos[0], e.pos[1], e.yaw)
+        elif e.kind in OBSTACLE_EVENTS:
+            self.apply_model_event(e)
+        else:
+            raise HomeokinesisError(f"a MuJoCo world cannot apply a {e.kind!r} event")
+
+    def move_robot(self, robot: Robot, x: float, y: float, yaw: float) -> None:
+        """Place the robot's centre at (x, y) with heading yaw, keeping its shape, at rest."""
+        d = self.data
+        q = d.qpos[robot.qpos_slice]
+        centre = robot.centre(d)
+        root = q[:3] - centre  # root position relative to the centre
+        quat = q[3:7].copy()
+        # rotate the body about the vertical axis through its centre by (yaw - heading)
+        w, qx, qy, qz = quat
+        heading = np.arctan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        dpsi = yaw - heading
+        c, s = np.cos(dpsi), np.sin(dpsi)
+        root_rot = np.array([c * root[0] - s * root[1], s * root[0] + c * root[1], root[2]])
+        rot = np.array([np.cos(dpsi / 2), 0.0, 0.0, np.sin(dpsi / 2)])
+        new_quat = np.zeros(4)
+        mujoco.mju_mulQuat(new_quat, rot, quat)
+        q[:3] = np.array([x, y, centre[2]]) + root_rot
+        q[3:7] = new_quat
+        d.qvel[robot.qvel_slice] = 0.0
+        mujoco.mj_forward(self.model, d)
+
+    # ---- checkpoints -------------------------------------------------------------------
+    def save(self, folder: Path) -> None:
+        with open(Path(folder) / "mjdata.pkl", "wb") as fh:
+            pickle.dump(self.data, fh)
+
+    def load(self, folder: Path, step: int) -> None:
+        with open(Path(folder) / "mjdata.pkl", "rb") as fh:
+            self.data = pickle.load(fh)
+        for e in self.cfg.events:  # the model's changes are not in the data: replay them
+            if e.step < step and e.kind in OBSTACLE_EVENTS:
+                self.apply_model_event(e)
+
+    # ---- facts -------------------------------------------------------------------------
+    def warnings(self) -> dict[str, int]:
+        out = {}
+        for i in range(len(self.data.warning)):
+            number = int(self.data.warning[i].number)
+            if number:
+                out[mujoco.mjtWarning(i).name] = number
+        return out
+
+    def description(self) -> str:
+        return model_xml(self.spec)
+
+    def characterize(self, index: int) -> dict[str, Any]:
+        probe = getattr(self.robots[index], "characterize", None)
+        return probe(self.cfg.world) if probe is not None else {}
