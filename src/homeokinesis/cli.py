@@ -58,11 +58,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         rundir.execute(sim, cfg.steps, progress=not args.quiet)
     _summary(out)
     if args.video and not sim.interrupted:
-        from homeokinesis.experiment.video import render_video
-
         print("rendering video.mp4 ...", file=sys.stderr)
-        print(f"video: {render_video(out)}", file=sys.stderr)
+        print(f"video: {render_run_video(out)}", file=sys.stderr)
     return 130 if sim.interrupted else 0
+
+
+def render_run_video(run_dir: Path, **options: Any) -> Path:
+    """Render a run's video with its robot's renderer (its registry entry's ``video``)."""
+    from homeokinesis.experiment.rundir import read_config
+    from homeokinesis.robots.registry import robot_entry
+
+    entry = robot_entry(read_config(run_dir).robot)
+    if entry.video is None:
+        raise HomeokinesisError(f"robot {entry.name!r} has no video renderer")
+    return entry.resolve("video")(Path(run_dir), **options)
 
 
 def _run_with_viewer(sim: Any, total: int) -> None:
@@ -120,9 +129,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment.video import render_video
-
-    path = render_video(
+    path = render_run_video(
         Path(args.dir),
         start=args.start,
         seconds=args.seconds,

@@ -64,6 +64,9 @@ class RobotEntry:
         thresholds: ``"module:NAME"`` of a dict of the thresholds its metrics use.
         plots: ``"module:function"`` of ``function(out_dir, agent, run_dir, meta) ->
             list[Path]``, its own figures.
+        video: ``"module:function"`` of ``function(run_dir, **options) -> Path``, the
+            renderer of ``homeokinesis video`` and ``run --video`` (default: MuJoCo's, from
+            the logged ``qpos``).
         summary: (label, dotted metrics.json key) of the columns of the sweep table and
             of the end-of-run summary, in order.
         multi_agent: whether a run may hold several of it.
@@ -83,6 +86,7 @@ class RobotEntry:
     metric_columns: str | None = None
     thresholds: str | None = None
     plots: str | None = None
+    video: str | None = "homeokinesis.experiment.video:render_video"
     summary: tuple[tuple[str, str], ...] = ()
     multi_agent: bool = True
 
