@@ -58,8 +58,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         rundir.execute(sim, cfg.steps, progress=not args.quiet)
     _summary(out)
     if args.video and not sim.interrupted:
+        from homeokinesis.analysis.report import write_report
+
         print("rendering video.mp4 ...", file=sys.stderr)
         print(f"video: {render_run_video(out)}", file=sys.stderr)
+        write_report(out)  # again, now with the video
     return 130 if sim.interrupted else 0
 
 
@@ -105,7 +108,10 @@ def _summary(run_dir: Path) -> None:
         width = max(len(k) for k in shown)
         for k, v in shown.items():
             print(f"  {k:<{width}}  {v:.4g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
-    print(f"metrics: {metrics_path}; plots: {run_dir / 'plots'}", file=sys.stderr)
+    print(
+        f"metrics: {metrics_path}; plots: {run_dir / 'plots'}; report: {run_dir / 'report.html'}",
+        file=sys.stderr,
+    )
 
 
 def _cmd_resume(args: argparse.Namespace) -> int:
@@ -121,10 +127,19 @@ def _cmd_resume(args: argparse.Namespace) -> int:
 def _cmd_plot(args: argparse.Namespace) -> int:
     from homeokinesis.analysis.metrics import write_metrics
     from homeokinesis.analysis.plots import make_plots
+    from homeokinesis.analysis.report import write_report
 
     write_metrics(Path(args.dir))
     for p in make_plots(Path(args.dir)):
         print(p)
+    print(write_report(Path(args.dir)))
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from homeokinesis.analysis.report import write_report_for
+
+    print(write_report_for(Path(args.dir)))
     return 0
 
 
@@ -179,38 +194,6 @@ def _seeds(text: str) -> list[int]:
             raise HomeokinesisError(f"--seeds takes e.g. 0-4 or 0,2,5; got {text!r}")
         out += list(range(int(a), int(b) + 1)) if sep else [int(a)]
     return out
-
-
-def _cmd_sweep(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment.config import scenario
-    from homeokinesis.experiment.sweep import run_seeds
-
-    settings = _settings(args.set)
-    seeds = _seeds(args.seeds)
-    base = scenario(args.scenario)  # a model file's scenario is named after the file
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.scenario}-{stamp}"
-    results = run_seeds(
-        args.scenario,
-        seeds,
-        out,
-        steps=args.steps,
-        settings=settings,
-        workers=args.workers,
-        plots=args.plots,
-    )
-    columns = _summary_columns(base.robot)
-    head = ["seed", *(name for name, _ in columns)]
-    print(" | ".join(head))
-    print(" | ".join("---" for _ in head))
-    for seed, m in zip(seeds, results):
-        cells = [str(seed)]
-        for _, key in columns:
-            v = metric_value(m, key)
-            cells.append("-" if v is None else f"{v:.3g}" if isinstance(v, float) else str(v))
-        print(" | ".join(cells))
-    print(f"run directories: {out}", file=sys.stderr)
-    return 0
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -316,9 +299,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=_cmd_resume)
 
-    pl = sub.add_parser("plot", help="(re)compute metrics.json and the plots of a run")
+    pl = sub.add_parser("plot", help="(re)compute metrics.json, the plots and the report of a run")
     pl.add_argument("dir")
     pl.set_defaults(func=_cmd_plot)
+
+    rp = sub.add_parser("report", help="(re)write report.html of a run or a sweep folder")
+    rp.add_argument("dir")
+    rp.set_defaults(func=_cmd_report)
 
     v = sub.add_parser("video", help="render a video of a run from its logs")
     v.add_argument("dir")
@@ -330,15 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--height", type=int, default=480)
     v.set_defaults(func=_cmd_video)
 
-    w = sub.add_parser("sweep", help="run a scenario over several seeds, print a metrics table")
-    w.add_argument("scenario", help="scenario name or the path of a MuJoCo model file (.xml)")
-    w.add_argument("--seeds", default="0-4", help="e.g. 0-4 or 0,3,7 (default 0-4)")
-    w.add_argument("--steps", type=int)
-    w.add_argument("--out", help="parent folder of the runs")
-    w.add_argument("--set", action="append", metavar="KEY=VALUE")
-    w.add_argument("--workers", type=int, default=2, help="processes in parallel (default 2)")
-    w.add_argument("--plots", action="store_true", help="also draw each run's plots")
-    w.set_defaults(func=_cmd_sweep)
+    from homeokinesis.experiment import sweep_cli
+
+    sweep_cli.add_parser(sub)
 
     li = sub.add_parser("list", help="list scenarios and robots")
     li.add_argument("--settings", action="store_true", help="also list the run settings")
