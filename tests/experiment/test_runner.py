@@ -14,6 +14,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from homeokinesis.analysis.logs import read_stream
 from homeokinesis.config import from_mapping
 from homeokinesis.errors import ConfigError
 from homeokinesis.experiment import rundir
@@ -348,3 +349,22 @@ def test_a_failing_chunk_write_is_reported_not_lost(tmp_path):
     with pytest.raises(OSError):
         w.wait()
     w.wait()  # reported once
+
+
+def test_listeners_see_every_logged_row_once(tmp_path):
+    cfg = dataclasses.replace(
+        scenario("snake"), steps=2500, chunk_steps=700, checkpoint_every=1400, param_log_every=7
+    )
+    sim = rundir.create(cfg, tmp_path / "r")
+    seen: list[np.ndarray] = []
+    seen_par: list[np.ndarray] = []
+    sim.listeners.append(lambda s, p: (seen.append(s.copy()), seen_par.append(p.copy())))
+    sim.run(1200, final=False)
+    sim.run(2500)
+    got = np.concatenate(seen)
+    logged = read_stream(tmp_path / "r", "signals")
+    assert np.array_equal(got[:, 0], logged["step"])  # every row, once, in order
+    assert np.array_equal(got[:, sim.signal_columns.index("snake0/x0")], logged["snake0/x0"])
+    assert np.array_equal(
+        np.concatenate(seen_par)[:, 0], read_stream(tmp_path / "r", "params")["step"]
+    )

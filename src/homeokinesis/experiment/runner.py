@@ -76,6 +76,8 @@ class Simulation:
         bodies = self.world.bodies
         self.step = 0
         self.interrupted = False
+        self.listeners: list[Callable[[np.ndarray, np.ndarray], None]] = []  # see tap()
+        self._tapped = (0, 0)  # rows of the signals and params buffers already tapped
         self.fuse = True  # one compiled call per agent step where robot and controller allow
 
         # one child seed sequence per agent, split into (controller, wiring)
@@ -209,6 +211,7 @@ class Simulation:
         log_every, param_every = cfg.log_every, cfg.param_log_every
         chunk, ckpt_every = cfg.chunk_steps, cfg.checkpoint_every
         events_at = self.events_at
+        listeners = self.listeners
         # Ctrl-C and SIGTERM only raise a flag, checked between steps, so a step is never
         # cut in half (the logs, the controllers and the world stay at the same step)
         stop = [False]
@@ -253,8 +256,11 @@ class Simulation:
                     self.flush()
                     if step % ckpt_every == 0:
                         self.checkpoint()
-                if progress is not None and step % 1000 == 0:
-                    progress(step)
+                if step % 1000 == 0:
+                    if progress is not None:
+                        progress(step)
+                    if listeners:
+                        self.tap()
         except BaseException:
             # e.g. a robot's NaN sensors: keep every completed step's log on disk
             self.step = step
@@ -314,8 +320,29 @@ class Simulation:
         if warnings:
             print(f"warning: the simulator reported {warnings} in this run", file=sys.stderr)
 
+    def tap(self) -> None:
+        """Hand the log rows written since the last tap to every listener.
+
+        Each of ``self.listeners`` is called as ``listener(signal_rows, param_rows)`` with
+        read-only views of the new rows of the signals and params buffers (columns as
+        ``signal_columns`` and ``param_columns``), every 1000 control steps and before
+        every flush, so it sees each logged row once (e.g. a live view). Listeners must
+        copy what they keep.
+        """
+        if not self.listeners or self.signals is None:
+            return
+        s0, p0 = self._tapped
+        sig = self.signals.buffer[s0 : self.signals.rows]
+        par = self.params.buffer[p0 : self.params.rows]
+        sig.flags.writeable = par.flags.writeable = False
+        for listener in self.listeners:
+            listener(sig, par)
+        self._tapped = (self.signals.rows, self.params.rows)
+
     def flush(self) -> None:
         """Write the buffered log rows as chunk files."""
+        self.tap()
+        self._tapped = (0, 0)
         if self.signals is not None:
             self.signals.flush()
             self.params.flush()
