@@ -333,7 +333,7 @@ def to_mapping(obj: Any) -> dict[str, Any]:
 def parse_value(text: str) -> Any:
     """Parse a ``--set`` value as a TOML literal (``0.1``, ``true``, ``[1, 2]``), else a string.
 
-    Text that is more than one value (``1\nx = 2``) is a string too.
+    Text that holds more than that one value (a newline, then another key) is a string too.
     """
     try:
         doc = tomllib.loads(f"v = {text}")
@@ -357,7 +357,8 @@ def replace_path(obj: T, path: str, value: Any) -> T:
     if head not in field_names(cls):
         # path first, so that nested errors read "controller.epsilon: unknown setting ..."
         valid = ", ".join(field_names(cls))
-        raise ConfigError(f"{head}: unknown setting of {cls.__name__}; valid keys: {valid}")
+        name = head if head.isidentifier() else _show(head)  # '' or a newline: quoted
+        raise ConfigError(f"{name}: unknown setting of {cls.__name__}; valid keys: {valid}")
     current = getattr(obj, head)
     hint = _hints(cls)[head]
     if rest and _is_settings_tuple(hint):
