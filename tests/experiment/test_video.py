@@ -1,26 +1,66 @@
 """Videos are rendered offscreen from the logged states."""
 
 import dataclasses
+import shutil
 
 import imageio.v2 as imageio
+import mujoco
 import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 
 from homeokinesis.controllers import RULES
 from homeokinesis.experiment import rundir
 from homeokinesis.experiment.config import build_config, scenario
-from homeokinesis.experiment.video import render_video
+from homeokinesis.experiment.runner import Simulation
+from homeokinesis.experiment.video import (
+    FollowCamera,
+    FrameRenderer,
+    agent_roots,
+    render_video,
+    smooth_both_ways,
+    strip_height,
+)
+
+FAR = 100.0  # m: where the snake is late in a long run (it reaches 100 m by step 60 000)
 
 
-def test_video_from_logged_states(tmp_path):
+@pytest.fixture(scope="module")
+def snake_run(tmp_path_factory):
     cfg = dataclasses.replace(scenario("snake"), steps=300, chunk_steps=100, checkpoint_every=300)
-    sim = rundir.create(cfg, tmp_path / "r")
-    sim.run(cfg.steps)
-    path = render_video(tmp_path / "r", seconds=2.0, speed=1.0, fps=5, width=96, height=64)
-    frames = [np.asarray(f) for f in imageio.get_reader(path)]
-    assert len(frames) == 10
-    assert frames[0].shape == (64, 96, 3)
-    assert frames[0].std() > 1.0  # not a blank image
+    out = tmp_path_factory.mktemp("video") / "snake"
+    rundir.create(cfg, out).run(cfg.steps)
+    return out
+
+
+def moved(run, dst, dx):
+    """A copy of ``run`` whose free joints' logged x is shifted by ``dx`` m."""
+    shutil.copytree(run, dst)
+    sim = Simulation(rundir.read_config(dst), None)
+    m = sim.model
+    cols = [f"qpos{m.jnt_qposadr[j]}" for j in range(m.njnt) if m.jnt_type[j] == 0]
+    for path in (dst / "timeseries").glob("signals-*.parquet"):
+        table = pq.read_table(path)
+        for c in cols:
+            i = table.column_names.index(c)
+            table = table.set_column(i, c, pa.array(table.column(c).to_numpy() + dx))
+        pq.write_table(table, path)
+    return dst
+
+
+def frames(path):
+    return [np.asarray(f) for f in imageio.get_reader(path)]
+
+
+def test_video_from_logged_states(snake_run, tmp_path):
+    path = render_video(
+        snake_run, out=tmp_path / "v.mp4", seconds=2.8, speed=2.0, fps=5, width=96, height=64
+    )
+    video = frames(path)
+    assert len(video) == 7  # 2.8 s simulated at 2x: 1.4 s of video
+    assert video[0].shape == (64, 96, 3)
+    assert video[0].std() > 1.0  # not a blank image
 
 
 @pytest.mark.parametrize("name", ["snake", "stamper"])
@@ -31,5 +71,117 @@ def test_a_video_renders_for_every_rule_on_every_robot(name, rule, tmp_path):
     sim = rundir.create(cfg, tmp_path / "r")
     sim.run(cfg.steps)
     path = render_video(tmp_path / "r", seconds=1.0, speed=1.0, fps=5, width=64, height=48)
-    frames = [np.asarray(f) for f in imageio.get_reader(path)]
-    assert len(frames) == 5 and frames[-1].std() > 1.0
+    video = frames(path)
+    assert len(video) == 5 and video[-1].std() > 1.0
+
+
+def picture(cfg, qpos, *, width=160, height=120, hide=()):
+    """(colour (h, w, 3), segmentation (h, w, 2): geom id, object type) of one state."""
+    sim = Simulation(cfg, None)
+    model, data = sim.model, sim.data
+    for g in hide:
+        model.geom_rgba[g, 3] = 0.0
+    view = FollowCamera(
+        model,
+        agent_roots(model, [a.prefix for a in cfg.agents]),
+        distance=cfg.world.camera_distance,
+        elevation=cfg.world.camera_elevation,
+        azimuth=cfg.world.camera_azimuth,
+        aspect=width / height,
+    )
+    lookat, distance = view.path(data, qpos[None], frame_dt=0.04)
+    with FrameRenderer(model, data, width=width, height=height, view=view) as r:
+        r.fit_scenery(distance, lookat)
+        colour = r.render(qpos, lookat[0], distance[0], out=np.empty((height, width, 3), np.uint8))
+        r.renderer.enable_segmentation_rendering()
+        seg = r.renderer.render()
+    return colour, seg, model, distance[0]
+
+
+def robot_geoms(model, prefix):
+    return [g for g in range(model.ngeom) if model.geom(g).name.startswith(f"{prefix}/")] or [
+        g for g in range(model.ngeom) if model.geom_bodyid[g] > 0
+    ]
+
+
+def test_far_away_the_robot_is_in_the_middle_on_a_shadowed_checker_floor():
+    cfg = scenario("snake")
+    sim = Simulation(cfg, None)
+    qpos = sim.data.qpos.copy()
+    qpos[0] += FAR  # the snake's free joint
+    qpos[2] += 0.5  # in the air, so that its shadow is not hidden below it
+    colour, seg, model, _ = picture(cfg, qpos)
+    h, w = seg.shape[:2]
+    is_geom = seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM
+    snake = robot_geoms(model, "snake0")
+    floor = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    on_robot = is_geom & np.isin(seg[..., 0], snake)
+    on_floor = is_geom & (seg[..., 0] == floor)
+    assert on_robot.sum() > 100
+    rows, cols = np.nonzero(on_robot)
+    assert abs(rows.mean() - h / 2) < 0.15 * h and abs(cols.mean() - w / 2) < 0.15 * w
+    # the floor fills the picture around the robot, with its checker texture
+    assert on_floor.sum() > 0.8 * (~on_robot).sum()
+    floor_grey = colour[on_floor].mean(1)
+    assert floor_grey.mean() > 40  # lit, not the dark bottom of the skybox
+    assert np.percentile(floor_grey, 90) - np.percentile(floor_grey, 10) > 15
+    # and the robot casts a shadow on it
+    bare, bare_seg, _, _ = picture(cfg, qpos, hide=snake)
+    both = on_floor & (bare_seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM) & (bare_seg[..., 0] == floor)
+    darker = colour[both].astype(int).sum(1) < bare[both].astype(int).sum(1) - 30
+    assert darker.sum() > 30
+
+
+def test_two_agents_far_apart_are_both_in_view():
+    cfg = scenario("snake-cage")
+    sim = Simulation(cfg, None)
+    qpos = sim.data.qpos.copy()
+    frees = [sim.model.jnt_qposadr[j] for j in range(sim.model.njnt) if sim.model.jnt_type[j] == 0]
+    qpos[frees[1]] += 12.0  # the second snake 12 m away along x
+    _, seg, model, distance = picture(cfg, qpos)
+    assert distance > cfg.world.camera_distance  # backed away to fit them both
+    is_geom = seg[..., 1] == mujoco.mjtObj.mjOBJ_GEOM
+    for prefix in ("snake0", "snake1"):
+        mine = is_geom & np.isin(seg[..., 0], robot_geoms(model, prefix))
+        assert mine.sum() > 20, prefix
+        rows, cols = np.nonzero(mine)  # wholly inside the picture
+        assert rows.min() > 0 and cols.min() > 0
+        assert rows.max() < seg.shape[0] - 1 and cols.max() < seg.shape[1] - 1
+
+
+def test_a_late_video_shows_the_robot_and_the_floor(snake_run, tmp_path):
+    far = moved(snake_run, tmp_path / "far", FAR)
+    kw = {"seconds": 1.0, "speed": 1.0, "fps": 2, "width": 96, "height": 64, "start": 100}
+    last = frames(render_video(far, out=tmp_path / "far.mp4", **kw))[-1].astype(int)
+    near = frames(render_video(snake_run, out=tmp_path / "near.mp4", **kw))[-1].astype(int)
+    # the camera and the scenery follow: 100 m away looks as it did near the origin
+    assert np.abs(last - near).mean() < 12
+    centre = last[20:44, 32:64]
+    green = (centre[..., 1] > centre[..., 0] + 30) & (centre[..., 1] > centre[..., 2] + 30)
+    assert green.sum() > 10  # the snake is in the middle
+    assert last[40:].mean() > 40  # floor below it, not the dark skybox
+
+
+def test_the_overlay_writes_step_time_and_sensor_traces(snake_run, tmp_path):
+    kw = {"seconds": 1.0, "speed": 1.0, "fps": 2, "width": 160, "height": 120, "start": 100}
+    plain = frames(render_video(snake_run, out=tmp_path / "plain.mp4", **kw))
+    over = frames(render_video(snake_run, out=tmp_path / "over.mp4", overlay=True, **kw))
+    strip = strip_height(120)
+    assert strip % 8 == 0 and strip >= 32
+    assert len(over) == len(plain) == 2
+    assert over[0].shape == (120 + strip, 160, 3)
+    a, b = plain[-1].astype(int), over[-1][:120].astype(int)
+    assert np.abs(a[:15, :60] - b[:15, :60]).mean() > 10  # the label, top left
+    assert np.abs(a[60:, 80:] - b[60:, 80:]).mean() < 4  # the rest of the picture as it was
+    traces = over[-1][120:].astype(int)
+    assert traces.std() > 10  # coloured lines on the dark strip
+    assert np.abs(over[0][120:].astype(int) - traces).mean() > 1  # the window moves
+
+
+def test_smoothing_both_ways_has_no_lag():
+    t = np.linspace(0, 10, 501)[:, None]
+    ramp = smooth_both_ways(2.0 * t, alpha=0.1)
+    np.testing.assert_allclose(ramp[100:-100], 2.0 * t[100:-100], atol=1e-4)
+    step = smooth_both_ways((t > 5).astype(float), alpha=0.2)
+    assert np.all(np.diff(step[:, 0]) >= 0) and abs(step[250, 0] - 0.5) < 0.1
+    np.testing.assert_array_equal(smooth_both_ways(t, alpha=1.0), t)

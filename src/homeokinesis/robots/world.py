@@ -95,7 +95,11 @@ class WorldConfig:
         metadata={"help": "rolling friction of the floor, m (used with floor_condim 6)"},
     )
     floor_half_size: float = field(
-        default=20.0, metadata={"help": "half-size of the drawn floor, m (collision is infinite)"}
+        default=20.0,
+        metadata={
+            "help": "half-size of the drawn floor, m (collision is infinite; videos draw the "
+            "floor under their camera wherever the robots go)"
+        },
     )
     cage_half_size: float | None = field(
         default=None,
@@ -115,7 +119,17 @@ class WorldConfig:
     )
     camera_distance: float = field(
         default=8.6,
-        metadata={"help": "distance of the tracking camera from the robots' centre, m"},
+        metadata={"help": "distance of the tracking and video cameras from the robots, m"},
+    )
+    # the video's camera (experiment.video) follows each agent's own bodies; it looks
+    # from behind (-y) and above, like the 'track' camera (which looks down ~37 degrees)
+    camera_elevation: float = field(
+        default=-37.0,
+        metadata={"help": "video camera elevation, degrees (negative: looking down, -90..90)"},
+    )
+    camera_azimuth: float = field(
+        default=90.0,
+        metadata={"help": "video camera azimuth, degrees (90: looking along +y)"},
     )
     offscreen_size: tuple[int, int] = field(
         default=(1280, 720), metadata={"help": "largest off-screen render size (width, height), px"}
@@ -124,6 +138,12 @@ class WorldConfig:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.camera_distance) and self.camera_distance > 0):
             raise ConfigError(f"camera_distance must be > 0 m, got {self.camera_distance}")
+        if not (math.isfinite(self.camera_elevation) and -90 <= self.camera_elevation <= 90):
+            raise ConfigError(
+                f"camera_elevation must be in -90..90 degrees, got {self.camera_elevation}"
+            )
+        if not math.isfinite(self.camera_azimuth):
+            raise ConfigError(f"camera_azimuth must be finite, got {self.camera_azimuth}")
         if not (math.isfinite(self.timestep) and self.timestep > 0):
             raise ConfigError(f"timestep must be > 0 s, got {self.timestep}")
         if self.integrator not in _INTEGRATORS:
