@@ -24,7 +24,7 @@ import tomli_w
 from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
-from homeokinesis.config import field_names, from_mapping, parse_value, tagged_union, to_mapping
+from homeokinesis.config import field_names, from_mapping, tagged_union, to_mapping
 from homeokinesis.errors import ConfigError
 from homeokinesis.experiment.config import RunConfig, build_config
 from homeokinesis.experiment.rundir import load_config_file, to_toml
@@ -37,16 +37,10 @@ FAST = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
 
-# Exceptions raised outside config.py by inputs that reach other modules; each has a
-# reproducer among the xfail tests at the end. (exception type, file, function).
-KNOWN_OUTSIDE = {
-    # control_interval / world.timestep overflows to inf, which round() refuses
-    (OverflowError, "experiment/config.py", "__post_init__"),
-    # build_config looks a --set controller.rule = [1] up in a dict
-    (TypeError, "experiment/config.py", "build_config"),
-    # a multi-line message: set_setting puts the key as it is in front ("stamper.kp\n: ...")
-    (ConfigError, "experiment/config.py", "set_setting"),
-}
+# Exceptions raised outside config.py by inputs that reach other modules, known and not
+# yet fixed, as (exception type, file, function); empty: every one found was fixed, and
+# its reproducer is among the tests at the end.
+KNOWN_OUTSIDE: set[tuple[type, str, str]] = set()
 
 
 def _hints(cls: type) -> dict[str, Any]:
@@ -204,15 +198,6 @@ def _outside(exc: BaseException) -> bool:
     )
 
 
-def _unsafe_path(value: Any) -> bool:
-    # body.path reaches ModelConfig's file checks, which raise ValueError for a NUL,
-    # OSError for a name too long and RuntimeError for '~nosuchuser' (see the xfails)
-    if isinstance(value, dict):
-        value = value.get("path", "")
-    text = str(value)
-    return "\0" in text or len(text) > 200 or text.startswith("~")
-
-
 def _check(make) -> None:
     try:
         cfg = make()
@@ -240,8 +225,6 @@ def _floats(v: Any) -> list[float]:
 @FAST
 @given(doc=table(RunConfig))
 def test_a_toml_document_gives_a_config_or_a_config_error(doc):
-    if _unsafe_path(doc.get("body", {})):
-        reject()
     text = tomli_w.dumps(doc)  # a real document: tomli-w writes it, tomllib reads it
     _check(lambda: from_mapping(RunConfig, tomllib.loads(text)))
 
@@ -249,8 +232,6 @@ def test_a_toml_document_gives_a_config_or_a_config_error(doc):
 @settings(FAST, max_examples=60)
 @given(doc=table(RunConfig), old=st.sampled_from([None, "snake", "stamper", "model", "x"]))
 def test_a_config_file_on_a_scenario_gives_a_config_or_a_config_error(doc, old):
-    if _unsafe_path(doc.get("body", {})):
-        reject()
     if old is not None:  # the form before body was a table: robot = ..., [snake]
         doc = {**doc, "robot": old, old: doc.pop("body", {})}
     text = tomli_w.dumps(doc)
@@ -295,10 +276,6 @@ VALUE_TEXTS = st.one_of(
 @settings(FAST, max_examples=300)
 @given(pairs=st.lists(st.tuples(KEY_TEXTS, VALUE_TEXTS), max_size=4))
 def test_set_pairs_give_a_config_or_a_config_error(pairs):
-    if any(
-        k in ("body", "body.path", "model.path") and _unsafe_path(parse_value(v)) for k, v in pairs
-    ):
-        reject()
     _check(lambda: build_config("snake", settings=pairs))
 
 
@@ -331,48 +308,25 @@ def test_the_paths_cover_every_setting():
     assert set(field_names(RunConfig)) <= set(PATHS)
 
 
-# ---- found by the tests above, outside config.py: reproducers for the owners ----------
+# ---- found by the tests above, outside config.py (now fixed there) -------------------
 
 
-@pytest.mark.xfail(
-    raises=OverflowError,
-    strict=True,
-    reason="experiment/config.py: RunConfig.__post_init__ rounds control_interval / "
-    "world.timestep, which overflows to inf; remove this mark when it raises ConfigError",
-)
 def test_a_huge_control_interval_ratio_is_a_config_error():
     with pytest.raises(ConfigError):
         from_mapping(RunConfig, {"control_interval": 1e300, "world": {"timestep": 1e-10}})
 
 
-@pytest.mark.xfail(
-    raises=TypeError,
-    strict=True,
-    reason="experiment/config.py: build_config looks the --set rule up in RULES even when it "
-    "is a list or a table; remove this mark when it raises ConfigError",
-)
 def test_a_list_as_the_rule_is_a_config_error():
     with pytest.raises(ConfigError):
         build_config("snake", settings=[("controller.rule", "[1]")])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="experiment/config.py: set_setting puts a ROBOT.* key in its message as it is, "
-    "newline and all; remove this mark when the message is one line",
-)
 def test_a_newline_in_a_key_gives_a_one_line_message():
     with pytest.raises(ConfigError) as exc:
         build_config("snake", settings=[("stamper.kp\n", "1")])
     assert "\n" not in str(exc.value)
 
 
-@pytest.mark.xfail(
-    raises=(ValueError, OSError, RuntimeError),
-    strict=True,
-    reason="robots/model_file.py: ModelConfig's file checks raise ValueError (NUL), OSError "
-    "(name too long), RuntimeError (~nosuchuser); remove this mark when they raise ConfigError",
-)
 @pytest.mark.parametrize("path", ["a\0b.xml", "a" * 5000 + ".xml", "~nosuchuser/a.xml"])
 def test_an_odd_model_path_is_a_config_error(path):
     with pytest.raises(ConfigError):

@@ -61,7 +61,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from homeokinesis.analysis.report import write_report
 
         print("rendering video.mp4 ...", file=sys.stderr)
-        print(f"video: {render_run_video(out)}", file=sys.stderr)
+        options = {"overlay": True} if args.overlay else {}
+        print(f"video: {render_run_video(out, **options)}", file=sys.stderr)
         write_report(out)  # again, now with the video
     return 130 if sim.interrupted else 0
 
@@ -152,6 +153,7 @@ def _cmd_video(args: argparse.Namespace) -> int:
         fps=args.fps,
         width=args.width,
         height=args.height,
+        **({"overlay": True} if args.overlay else {}),
     )
     print(path)
     return 0
@@ -289,6 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--config", help="a TOML file of settings (applied before --set)")
     r.add_argument("--video", action="store_true", help="render video.mp4 at the end")
+    r.add_argument(
+        "--overlay", action="store_true", help="with --video: step, time and sensor traces"
+    )
     r.add_argument("--view", action="store_true", help="show the run live in MuJoCo's viewer")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
@@ -315,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--fps", type=int, default=25)
     v.add_argument("--width", type=int, default=640)
     v.add_argument("--height", type=int, default=480)
+    v.add_argument(
+        "--overlay", action="store_true", help="write step and time, add a strip of sensor traces"
+    )
     v.set_defaults(func=_cmd_video)
 
     from homeokinesis.experiment import sweep_cli

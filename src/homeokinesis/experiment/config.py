@@ -7,6 +7,7 @@ wiring, stepped for ``steps`` control steps, with scripted events at given steps
 from __future__ import annotations
 
 import dataclasses
+import math
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -124,6 +125,11 @@ class RunConfig:
     def __post_init__(self) -> None:
         validate(self)
         ratio = self.control_interval / self.world.timestep
+        if not math.isfinite(ratio) or ratio > 1e9:
+            raise ConfigError(
+                f"control_interval = {self.control_interval} s is {ratio:.3g} physics steps of "
+                f"world.timestep = {self.world.timestep} s; at most 1e9 per control step"
+            )
         if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
             raise ConfigError(
                 f"control_interval = {self.control_interval} s must be an integer multiple of "
@@ -277,7 +283,7 @@ def set_setting(cfg: RunConfig, key: str, value: Any) -> RunConfig:
     if rest and head != "body" and head in robots():
         if head != cfg.robot:
             raise ConfigError(
-                f"{key}: this run's robot is {cfg.robot!r}, not {head!r}; its settings are "
+                f"{key!r}: this run's robot is {cfg.robot!r}, not {head!r}; its settings are "
                 f"body.* (or {cfg.robot}.*)"
             )
         head = "body"
@@ -316,7 +322,7 @@ def build_config(
     for key, value in settings:
         if key == f"controller.{TAG}":
             rule = parse_value(value)
-    if rule is not None and rule not in RULES:
+    if rule is not None and (not isinstance(rule, str) or rule not in RULES):
         raise ConfigError(
             f"controller.{TAG} = {rule!r} is not valid; choose one of: "
             + ", ".join(repr(r) for r in RULES)

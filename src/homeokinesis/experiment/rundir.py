@@ -23,7 +23,7 @@ from homeokinesis import __version__
 from homeokinesis.config import from_mapping, to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment.config import RunConfig, upgrade_mapping
-from homeokinesis.experiment.runner import Simulation, latest_checkpoint, progress_printer
+from homeokinesis.experiment.runner import Simulation, latest_checkpoint
 
 
 def to_toml(mapping: dict[str, Any]) -> str:
@@ -179,8 +179,14 @@ def read_config(run_dir: Path) -> RunConfig:
 
 def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation:
     """Run ``sim`` to step ``until`` with a progress bar; metrics and plots at the end."""
-    show = progress_printer(until, sim.step) if progress else None
-    sim.run(until, progress=show)
+    from homeokinesis.experiment.progress import progress_bar
+
+    show = progress_bar(until, sim.step) if progress else None
+    try:
+        sim.run(until, progress=show)
+    finally:
+        if show is not None:
+            show.close()  # run() reports every 1000 steps: the bar may not be at its end
     if sim.interrupted:
         print(
             f"\ninterrupted at step {sim.step}: logs and a checkpoint are written; "

@@ -16,7 +16,6 @@ import shutil
 import signal
 import sys
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -432,26 +431,3 @@ def latest_checkpoint(run_dir: Path) -> Path | None:
     """The newest complete checkpoint of a run, or None."""
     found = sorted((Path(run_dir) / "checkpoints").glob("step-*"))
     return found[-1] if found else None
-
-
-def progress_printer(total: int, start: int = 0) -> Callable[[int], None]:
-    """A progress callback printing steps, rate and time left on one line to stderr."""
-    t0 = time.perf_counter()
-    stream = sys.stderr
-
-    def show(step: int) -> None:
-        done = step - start
-        el = time.perf_counter() - t0
-        rate = done / el if el > 0 else 0.0
-        left = (total - step) / rate if rate > 0 else float("nan")
-        width = 30
-        filled = int(width * step / total)
-        stream.write(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {step}/{total} steps "
-            f"{rate:,.0f} steps/s, {left:5.1f} s left "
-        )
-        if step >= total:
-            stream.write("\n")
-        stream.flush()
-
-    return show

@@ -223,7 +223,10 @@ class ModelConfig:
             if self.sha256:
                 raise ConfigError("body.sha256 is set but body.path is empty")
             return
-        path = Path(self.path).expanduser().resolve()
+        try:
+            path = Path(self.path).expanduser().resolve()
+        except (OSError, RuntimeError, ValueError) as exc:  # ~nosuchuser, a loop, a NUL
+            raise ConfigError(f"body.path: {self.path!r} is not a usable path: {exc}") from None
         object.__setattr__(self, "path", str(path))
         digest = file_sha256(path)
         if self.sha256 and self.sha256 != digest:
@@ -243,13 +246,19 @@ def file_sha256(path: str | Path) -> str:
         ConfigError: the file does not exist, is a folder or is not a ``.xml`` file.
     """
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"body.path: {path} does not exist")
-    if not path.is_file():
-        raise ConfigError(f"body.path: {path} is not a file")
-    if path.suffix.lower() != ".xml":
-        raise ConfigError(f"body.path: {path} is not an MJCF model file (expected a .xml file)")
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    shown = repr(str(path)) if len(str(path)) < 200 else repr(str(path)[:200] + "...")
+    try:
+        if not path.exists():
+            raise ConfigError(f"body.path: {shown} does not exist")
+        if not path.is_file():
+            raise ConfigError(f"body.path: {shown} is not a file")
+        if path.suffix.lower() != ".xml":
+            raise ConfigError(
+                f"body.path: {shown} is not an MJCF model file (expected a .xml file)"
+            )
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except (OSError, ValueError) as exc:  # a name too long, a NUL, no permission
+        raise ConfigError(f"body.path: {shown} cannot be read: {_one_line(exc)}") from None
 
 
 def _one_line(exc: BaseException) -> str:
