@@ -246,7 +246,8 @@ def file_sha256(path: str | Path) -> str:
         ConfigError: the file does not exist, is a folder or is not a ``.xml`` file.
     """
     path = Path(path)
-    shown = repr(str(path)) if len(str(path)) < 200 else repr(str(path)[:200] + "...")
+    text = str(path)
+    shown = text if len(text) < 200 and text.isprintable() else repr(text[:200])
     try:
         if not path.exists():
             raise ConfigError(f"body.path: {shown} does not exist")
