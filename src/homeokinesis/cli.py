@@ -29,13 +29,22 @@ def _run_config(args: argparse.Namespace):
     from homeokinesis.experiment.config import build_config
     from homeokinesis.experiment.rundir import load_config_file
 
-    return build_config(
+    cfg = build_config(
         args.scenario,
         file=load_config_file(args.config) if args.config else None,
         settings=_settings(args.set),
         steps=args.steps,
         seed=args.seed,
     )
+    late = cfg.late_events()
+    if late:
+        listed = ", ".join(f"{e.kind} at step {e.step}" for e in late)
+        print(
+            f"note: {len(late)} scripted event(s) lie at or beyond the run's {cfg.steps} steps "
+            f"and will not happen: {listed}",
+            file=sys.stderr,
+        )
+    return cfg
 
 
 def _cmd_run(args: argparse.Namespace) -> int:

@@ -368,3 +368,28 @@ def test_listeners_see_every_logged_row_once(tmp_path):
     assert np.array_equal(
         np.concatenate(seen_par)[:, 0], read_stream(tmp_path / "r", "params")["step"]
     )
+
+
+@pytest.mark.parametrize(
+    ("event", "match"),
+    [
+        ('{step=5, kind="set_param", target="eps_c", value=-1}', "at step 5: eps_c = -1.0 is out"),
+        ('{step=5, kind="set_param", target="init", value=1}', "cannot change during a run"),
+        ('{step=5, kind="set_param", target="epsc", value=1}', "unknown setting 'epsc'"),
+        ('{step=5, kind="set_param", target="eps_c", value=inf}', "must be a finite number"),
+    ],
+)
+def test_set_param_events_are_validated_with_the_config(event, match):
+    from homeokinesis.experiment.config import build_config
+
+    with pytest.raises(ConfigError, match=match):
+        build_config("snake", settings=[("events", f"[{event}]")])
+
+
+def test_events_beyond_the_last_step_are_named_at_the_start(tmp_path, capsys):
+    from homeokinesis.cli import main
+
+    assert main(["run", "stamper", "--steps", "200", "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert "2 scripted event(s) lie at or beyond the run's 200 steps" in err
+    assert "move_body at step 19200" in err

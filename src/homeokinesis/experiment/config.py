@@ -174,12 +174,39 @@ class RunConfig:
             }:
                 raise ConfigError(f"event at step {e.step}: no obstacle {e.target!r}")
             if e.kind == "set_param":
-                names = [f.name for f in dataclasses.fields(self.controller) if f.name != TAG]
-                if e.target not in names:
-                    raise ConfigError(
-                        f"event at step {e.step}: unknown setting {e.target!r} of rule "
-                        f"{self.controller.rule!r}; valid: {', '.join(names)}"
-                    )
+                self._check_set_param(e)
+
+    def _check_set_param(self, e: Event) -> None:
+        """A set_param event names a setting the rule can change during a run, and its
+        value is valid for it (as the rule's settings validate it)."""
+        rule = self.controller.rule
+        fixed = getattr(RULES[rule].controller, "fixed_settings", frozenset())
+        names = [f.name for f in dataclasses.fields(self.controller) if f.name != TAG]
+        can = [n for n in names if n not in fixed]
+        where = f"event set_param at step {e.step}"
+        if e.target not in names:
+            raise ConfigError(
+                f"{where}: unknown setting {e.target!r} of rule {rule!r}; valid: {', '.join(can)}"
+            )
+        if e.target in fixed:
+            raise ConfigError(
+                f"{where}: {e.target} of rule {rule!r} cannot change during a run (it sizes "
+                f"the state or is used only at the start); these can: {', '.join(can)}"
+            )
+        field = next(f for f in dataclasses.fields(self.controller) if f.name == e.target)
+        value: Any = e.value
+        if typing.get_type_hints(type(self.controller))[field.name] is int:
+            if value != int(value):
+                raise ConfigError(f"{where}: {e.target} takes an integer, got {value}")
+            value = int(value)
+        try:
+            dataclasses.replace(self.controller, **{e.target: value})
+        except ConfigError as exc:
+            raise ConfigError(f"{where}: {exc}") from None
+
+    def late_events(self) -> list[Event]:
+        """The scripted events at or after the run's last step: they will not happen."""
+        return [e for e in self.events if e.step >= self.steps]
 
     @property
     def robot(self) -> str:
