@@ -529,3 +529,9 @@ def test_linear_io_agrees_with_read_sensors_and_write_motors(kwargs: dict) -> No
     # views into the data: a second call returns the same arrays
     again = snake.linear_io(data)
     assert again[0] is src and again[2] is dst
+
+
+@pytest.mark.parametrize("n", [1, 201, 100_000])
+def test_the_number_of_segments_is_bounded(n):
+    with pytest.raises(ConfigError, match="n_segments must be in 2-200"):
+        SnakeConfig(n_segments=n)

@@ -47,6 +47,7 @@ _AXES = {"pitch": (0.0, 1.0, 0.0), "yaw": (0.0, 0.0, 1.0)}
 _JOINT_AXES_CHOICES = ("alternating", "pitch", "yaw")
 _SENSORS_CHOICES = ("velocity", "angle")
 _SERVO_CHOICES = ("velocity", "position")
+MAX_SEGMENTS = 200  # 199 joints, 398 channels with dof = 2
 
 
 @dataclass(frozen=True)
@@ -179,8 +180,10 @@ class SnakeConfig:
     )
 
     def __post_init__(self) -> None:
-        if self.n_segments < 2:
-            raise ConfigError(f"n_segments must be >= 2, got {self.n_segments}")
+        if not 2 <= self.n_segments <= MAX_SEGMENTS:
+            # bounded: MuJoCo's compile and the controller's matrices grow with it, and a
+            # huge count (say 100 000) would hang the set-up rather than fail
+            raise ConfigError(f"body.n_segments must be in 2-{MAX_SEGMENTS}, got {self.n_segments}")
         if not self.radius > 0:
             raise ConfigError(f"radius must be > 0 m, got {self.radius}")
         if not self.segment_length > 2 * self.radius:
