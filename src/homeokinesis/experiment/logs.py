@@ -2,8 +2,9 @@
 
 A stream (``signals``, ``params``) has fixed columns. Each logged step fills one row
 of a preallocated (chunk_rows, n_columns) float64 buffer; a full or closed chunk is
-written as one Parquet file, atomically (temporary file, then rename), so a run killed
-at any moment leaves only complete, readable chunk files.
+written as one Parquet file, atomically (temporary file, fsync, rename), so a run killed
+at any moment leaves only complete, readable chunk files. Each written chunk is reported
+(``on_written``) with the range of steps it covers, for the run's manifest.
 """
 
 from __future__ import annotations
@@ -17,12 +18,30 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from homeokinesis.experiment.storage import WriteError, remove_quietly
+
 INT_COLUMNS_PREFIXES = ("step", "contacts/")
 
 
 def chunk_name(stream: str, first_step: int) -> str:
     """File name of the chunk whose first row is control step ``first_step``."""
     return f"{stream}-{first_step:010d}.parquet"
+
+
+class _Write(threading.Thread):
+    """One chunk's write on its own thread; ``error`` holds what it raised, if anything."""
+
+    def __init__(self, write: Callable[..., Path], *args: object, name: str) -> None:
+        super().__init__(name=name)
+        self._call = (write, args)
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        write, args = self._call
+        try:
+            write(*args)
+        except BaseException as exc:  # handed to the loop's thread by ChunkWriter.wait()
+            self.error = exc
 
 
 class ChunkWriter:
@@ -40,6 +59,10 @@ class ChunkWriter:
         chunk_rows: rows per full chunk.
         prepare: called on each chunk's rows, (rows, n_columns), in place, before it is
             written (e.g. to derive columns), on the writer thread.
+        on_written: called on the writer thread with each chunk's path and its facts
+            ``{"stream", "steps": [first, end), "rows", "logged": [first row, last row]}``
+            once the file is in place (e.g. to list it in the manifest).
+        start_step: the first control step of the first chunk's range.
     """
 
     def __init__(
@@ -49,6 +72,8 @@ class ChunkWriter:
         columns: list[str],
         chunk_rows: int,
         prepare: Callable[[np.ndarray], None] | None = None,
+        on_written: Callable[[Path, dict], None] | None = None,
+        start_step: int = 0,
     ) -> None:
         if columns[0] != "step":
             raise ValueError("the first column of a stream is 'step'")
@@ -58,11 +83,12 @@ class ChunkWriter:
         self.buffer = np.zeros((chunk_rows, len(columns)))
         self._spare = np.zeros_like(self.buffer)
         self.rows = 0
+        self.start_step = start_step
         self._prepare = prepare
+        self._on_written = on_written
         self._int_cols = [i for i, c in enumerate(columns) if c.startswith(INT_COLUMNS_PREFIXES)]
         # one short-lived thread per chunk (one per chunk_rows steps): nothing to shut down
-        self._pending: threading.Thread | None = None
-        self._error: BaseException | None = None
+        self._pending: _Write | None = None
 
     def next_row(self) -> np.ndarray:
         """The next row to fill, (n_columns,), a view into the buffer."""
@@ -70,35 +96,57 @@ class ChunkWriter:
         self.rows += 1
         return row
 
-    def flush(self) -> None:
-        """Hand the buffered rows to the writer thread (one chunk file); no-op if empty."""
+    def reserve(self, rows: int) -> None:
+        """Make room for ``rows`` rows per chunk (the rows already buffered are kept)."""
+        if rows <= self.buffer.shape[0]:
+            return
+        self.wait()
+        grown = np.zeros((rows, len(self.columns)))
+        grown[: self.rows] = self.buffer[: self.rows]
+        self.buffer, self._spare = grown, np.zeros_like(grown)
+
+    def flush(self, end_step: int | None = None) -> None:
+        """Hand the buffered rows to the writer thread (one chunk file); no-op if empty.
+
+        Args:
+            end_step: the end of the chunk's range [start_step, end_step) of control
+                steps (default: one past the last row's step); the next chunk starts there.
+        """
         if self.rows == 0:
             return
         self.wait()  # the spare buffer is free again once the previous chunk is written
         filled, rows = self.buffer, self.rows
+        if end_step is None:
+            end_step = int(filled[rows - 1, 0]) + 1
         self.buffer, self._spare = self._spare, filled
         self.rows = 0
-        self._pending = threading.Thread(
-            target=self._write_catching, args=(filled, rows), name=f"log-{self.stream}"
-        )
+        steps = (self.start_step, end_step)
+        self.start_step = end_step
+        self._pending = _Write(self._write, filled, rows, steps, name=f"log-{self.stream}")
         self._pending.start()
 
+    @property
+    def in_flight(self) -> _Write | None:
+        """The write of the last handed-over chunk (its ``error`` is set if it failed)."""
+        return self._pending
+
+    def abandon(self) -> None:
+        """After a failure: await the write in flight, forget its error and the buffered
+        rows (nothing more is written)."""
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.join()
+        self.rows = 0
+
     def wait(self) -> None:
-        """Block until every handed-over chunk is written; re-raise a writer error."""
+        """Block until every handed-over chunk is written; re-raise a writer error once."""
         if self._pending is not None:
             pending, self._pending = self._pending, None
             pending.join()
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise error
+            if pending.error is not None:
+                raise pending.error
 
-    def _write_catching(self, buffer: np.ndarray, rows: int) -> None:
-        try:
-            self._write(buffer, rows)
-        except BaseException as exc:  # handed to the loop's thread by wait()
-            self._error = exc
-
-    def _write(self, buffer: np.ndarray, rows: int) -> Path:
+    def _write(self, buffer: np.ndarray, rows: int, steps: tuple[int, int]) -> Path:
         data = buffer[:rows]
         if self._prepare is not None:
             self._prepare(data)
@@ -107,18 +155,28 @@ class ChunkWriter:
             col = data[:, i]
             arrays.append(pa.array(col.astype(np.int64) if i in self._int_cols else col.copy()))
         table = pa.Table.from_arrays(arrays, names=self.columns)
-        path = self.directory / chunk_name(self.stream, int(data[0, 0]))
+        first, last = int(data[0, 0]), int(data[-1, 0])
+        path = self.directory / chunk_name(self.stream, first)
         tmp = path.with_suffix(".parquet.tmp")
-        pq.write_table(table, tmp, compression="zstd")
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
+        try:
+            pq.write_table(table, tmp, compression="zstd")
+            with open(tmp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+        except OSError as exc:  # pyarrow's I/O errors are OSErrors, not always with errno
+            remove_quietly(tmp)
+            raise WriteError(path, exc) from None
+        if self._on_written is not None:
+            facts = {"stream": self.stream, "steps": list(steps), "rows": rows}
+            self._on_written(path, {**facts, "logged": [first, last]})
         return path
 
     def discard_from(self, first_step: int) -> None:
-        """Remove chunk files starting at or after ``first_step`` (before a resume)."""
+        """Remove chunk files starting at or after ``first_step`` (before a resume) and
+        temporary files of interrupted writes; the next chunk starts at ``first_step``."""
         self.wait()
         for f in self.directory.glob(f"{self.stream}-*.parquet*"):
             stem = f.name.split("-", 1)[1].split(".", 1)[0]
             if not stem.isdigit() or int(stem) >= first_step or f.name.endswith(".tmp"):
                 f.unlink()
+        self.start_step = first_step

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import shutil
 import signal
@@ -23,17 +24,35 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from homeokinesis.config import to_mapping
 from homeokinesis.controllers import Controller, load_controller, make_controller
 from homeokinesis.controllers.fused import fused_step
-from homeokinesis.errors import HomeokinesisError
+from homeokinesis.errors import ConfigError, HomeokinesisError
+from homeokinesis.experiment import manifest
 from homeokinesis.experiment.config import Event, RunConfig
+from homeokinesis.experiment.interrupts import Interrupted, signal_name
 from homeokinesis.experiment.logs import ChunkWriter
+from homeokinesis.experiment.storage import (
+    WriteError,
+    format_bytes,
+    fsync_file,
+    is_disk_full,
+    remove_quietly,
+    write_atomic,
+)
 from homeokinesis.robots.base import Robot
 from homeokinesis.robots.registry import robot_entry
 from homeokinesis.wiring import Wiring
 from homeokinesis.worlds.base import Body, World
 
-CHECKPOINT_FORMAT = 1
+# 2: state.json also holds the run's configuration (format 1 is still read)
+CHECKPOINT_FORMAT = 2
+#: A checkpoint is taken at step 0 and at every chunk boundary (about 1 % of a chunk's
+#: time, measured: docs/run-directory.md); the newest KEEP_CHECKPOINTS are kept, and
+#: those at multiples of ``checkpoint_every``, the rest are deleted.
+KEEP_CHECKPOINTS = 3
+#: The log buffers may take at most this share of the memory available at start-up.
+LOG_MEMORY_SHARE = 0.5
 
 
 @dataclasses.dataclass
@@ -147,19 +166,39 @@ class Simulation:
         self.param_columns = pcols
         self._row = np.zeros(len(cols))
         cfg = self.cfg
+        # checkpoints, the lock and signals (see run, checkpoint, restore)
+        self.lock: Any = None  # a rundir RunLock, held while this object writes run_dir
+        self.keep_lock = False  # hold it after run(final=True) (rundir.execute releases it)
+        self.stop_signal: int | None = None
+        self._checkpointed_at: int | None = None
+        self._commit: _Commit | None = None
+        self.manifest: manifest.Manifest | None = None
         if self.run_dir is not None:
+            sig_rows, par_rows = check_log_memory(cfg, len(cols), len(pcols), cfg.steps)
+            self.manifest = manifest.Manifest(self.run_dir, manifest.load(self.run_dir))
             ts = self.run_dir / "timeseries"
             ts.mkdir(parents=True, exist_ok=True)
-            self.signals = ChunkWriter(
-                ts,
-                "signals",
-                cols,
-                cfg.chunk_steps // cfg.log_every,
-                prepare=self._complete_observables,
-            )
-            self.params = ChunkWriter(ts, "params", pcols, cfg.chunk_steps // cfg.param_log_every)
+            written = self._chunk_written
+            try:
+                self.signals = ChunkWriter(
+                    ts,
+                    "signals",
+                    cols,
+                    sig_rows,
+                    prepare=self._complete_observables,
+                    on_written=written,
+                )
+                self.params = ChunkWriter(ts, "params", pcols, par_rows, on_written=written)
+            except MemoryError:
+                raise ConfigError(
+                    f"chunk_steps = {cfg.chunk_steps}: the log buffers do not fit in memory; "
+                    "choose a smaller chunk_steps (the default is 10000)"
+                ) from None
         else:
             self.signals = self.params = None
+
+    def _chunk_written(self, path: Path, facts: dict) -> None:
+        self.manifest.add({path: facts})
 
     def _agent(self, robot: Body, ctrl: Controller, wiring: Wiring) -> Agent:
         s = self._slots[robot.prefix]
@@ -196,10 +235,18 @@ class Simulation:
     ) -> None:
         """Step from ``self.step`` to control step ``until`` (exclusive), logging.
 
-        With ``final`` the partial log chunk is written and a checkpoint taken at the
-        end; without, the buffers carry over to the next call (e.g. for a live view).
-        Ctrl-C (or SIGTERM) ends the loop cleanly after the current step: the logs are
-        flushed and a checkpoint is written; ``self.interrupted`` is then True.
+        At every chunk boundary the chunk is handed to the writer threads and a
+        checkpoint is taken (committed once the chunk is on disk). With ``final`` the
+        partial log chunk is written and a checkpoint taken at the end; without, the
+        buffers carry over to the next call (e.g. for a live view). Ctrl-C (or SIGTERM)
+        ends the loop cleanly after the current step: the logs are flushed and a
+        checkpoint is written; ``self.interrupted`` is then True and ``self.stop_signal``
+        the signal. A second one while that is saved is obeyed once it is saved
+        (:class:`Interrupted` is raised then).
+
+        Raises:
+            WriteError: a file could not be written (disk full): the message says what
+                is saved up to which step and how to continue.
         """
         cfg = self.cfg
         world = self.world
@@ -208,15 +255,23 @@ class Simulation:
         row = self._row
         sig, par = self.signals, self.params
         log_every, param_every = cfg.log_every, cfg.param_log_every
-        chunk, ckpt_every = cfg.chunk_steps, cfg.checkpoint_every
+        chunk = cfg.chunk_steps
         events_at = self.events_at
         listeners = self.listeners
+        if sig is not None:
+            self._hold()
+            if until > cfg.steps:  # the buffers are sized for cfg.steps
+                rows = check_log_memory(cfg, len(sig.columns), len(par.columns), until)
+                sig.reserve(rows[0])
+                par.reserve(rows[1])
         # Ctrl-C and SIGTERM only raise a flag, checked between steps, so a step is never
         # cut in half (the logs, the controllers and the world stay at the same step)
-        stop = [False]
+        stop = [0]  # the signal that asked to stop (0: none)
+        signals_seen = []
 
         def request_stop(signum: int, frame: Any) -> None:
-            stop[0] = True
+            stop[0] = stop[0] or signum
+            signals_seen.append(signum)
 
         handlers = {}
         if threading.current_thread() is threading.main_thread():
@@ -228,6 +283,7 @@ class Simulation:
         log_world = world.logger(row[1:2], [a.obs for a in agents], row[self._world_slice])
         stats = [(a.stats, a.ctrl_stats) for a in agents]
         step = self.step
+        ended = True  # the lock is released once the run ends (final, stopped or failed)
         try:
             while step < until and not stop[0]:
                 if step in events_at:
@@ -252,32 +308,119 @@ class Simulation:
                 step += 1
                 self.step = step
                 if step % chunk == 0 and sig is not None:
-                    self.flush()
-                    if step % ckpt_every == 0:
-                        self.checkpoint()
+                    self._chunk_boundary()
                 if step % 1000 == 0:
                     if progress is not None:
                         progress(step)
                     if listeners:
                         self.tap()
-        except BaseException:
+            self.interrupted = bool(stop[0])
+            self.stop_signal = stop[0] or None
+            ended = final or self.interrupted
+            if sig is not None and ended:
+                self._save_at_end()  # still under the handlers: a second signal waits for it
+        except BaseException as exc:
             # e.g. a robot's NaN sensors: keep every completed step's log on disk
             self.step = step
+            ended = True
             if sig is not None:
-                self.flush()
-                self.wait_for_logs()
+                self._stop_after_error(exc)
             raise
         finally:
             for sig_num, handler in handlers.items():
                 signal.signal(sig_num, handler)
-        self.interrupted = stop[0]
-        if sig is not None and (self.interrupted or final):
-            if step % chunk or self.interrupted:
-                self.flush()
-            if step % ckpt_every or self.interrupted:
-                self.checkpoint()
+            if ended and self.lock is not None and not self.keep_lock:
+                self.lock.release()
+        if len(signals_seen) > 1:
+            raise Interrupted(
+                signals_seen[-1],
+                f"{signal_name(signals_seen[-1])} again: stopped at step {self.step} with its "
+                f"logs and a checkpoint saved; continue with "
+                f"`homeokinesis resume {self.run_dir}`",
+            )
+
+    # ---- chunk boundaries, the end, errors -------------------------------------------
+    def _hold(self) -> None:
+        """Hold the run directory's lock (again) before writing into it."""
+        if self.lock is not None and not self.lock.held:
+            self.lock.acquire()
+
+    def _chunk_boundary(self) -> None:
+        """Hand the chunk to the writers and take a checkpoint, committed in the
+        background once the chunk is on disk (the loop does not wait for the disk)."""
+        self._join_commit()  # the previous one is long done; raises its error, if any
+        self.flush()
+        self._checkpoint(wait=False)
+
+    def _save_at_end(self) -> None:
+        if self._checkpointed_at != self.step:  # at a chunk boundary it is already taken
+            self.flush()
+            self._checkpoint(wait=True)
+        self.wait_for_logs()
+        self._record_warnings()
+
+    def _stop_after_error(self, exc: BaseException) -> None:
+        """After ``exc`` ended the run: keep what can be kept, and say what is saved.
+
+        A write error (disk full) writes nothing more: pending writes are awaited,
+        temporary files removed, and a :class:`WriteError` saying what is saved up to
+        which step and how to continue replaces ``exc``. Any other error first writes the
+        logs of the completed steps and gets a note saying how to go on.
+        """
+        if isinstance(exc, OSError):
+            self._abandon_writes()
+            ours = isinstance(exc, WriteError)
+            path = exc.path if ours else Path(exc.filename or self.run_dir)
+            cause = exc.cause if ours else exc
+            raise WriteError(path, cause, after=self._saved_text(exc)) from None
+        try:
+            self.flush()
             self.wait_for_logs()
-            self._record_warnings()
+        except OSError as write_exc:
+            self._abandon_writes()
+            exc.add_note(f"writing its logs failed too: {write_exc}")
+        if isinstance(exc, Exception):
+            exc.add_note(self._saved_text(exc))
+
+    def _abandon_writes(self) -> None:
+        """Await every write in flight, forget its errors, remove temporary files."""
+        for writer in (self.signals, self.params):
+            writer.abandon()
+        if self._commit is not None:
+            self._commit.join()
+            self._commit = None
+        for tmp in (self.run_dir / "timeseries").glob("*.tmp"):
+            remove_quietly(tmp)
+        for tmp in (self.run_dir / "checkpoints").glob(".tmp-*"):
+            remove_quietly(tmp)
+
+    def _saved_text(self, exc: BaseException) -> str:
+        """What the run directory holds now and the command to continue, for messages."""
+        try:  # what is on disk, not what this object believes
+            files = manifest.load(self.run_dir) or {}
+        except manifest.ManifestError:
+            files = {}
+        steps = sorted(manifest.checkpoints(files))
+        ends = [e["steps"][1] for _, e in manifest.chunks(files, "signals")]
+        logged = f"the logs of steps 0-{max(ends) - 1}" if ends else "no logs"
+        where = f"{self.run_dir}"
+        if steps:
+            saved = f"Saved in {where}: {logged} and a checkpoint at step {steps[-1]}."
+            go_on = f"continues from step {steps[-1]}"
+        else:
+            saved = f"Saved in {where}: {logged}, no checkpoint."
+            go_on = "starts it again from step 0"
+        if isinstance(exc, OSError):
+            fix = "Free some space" if is_disk_full(exc) else "Fix that"
+            return (
+                f"The run stopped at step {self.step}. {saved} {fix}, then "
+                f"`homeokinesis resume {where}` {go_on}, bit for bit as if never stopped."
+            )
+        return (
+            f"The run stopped at step {self.step}. {saved} `homeokinesis plot {where}` "
+            f"analyses what is there; `homeokinesis resume {where}` {go_on} (and meets the "
+            "same error if its cause is in the run); other settings need a new --out."
+        )
 
     def _agent_step(self, index: int, a: Agent, learn: bool) -> Callable[[], None]:
         """One agent's sensors -> noise -> controller -> motors, as one callable.
@@ -315,7 +458,7 @@ class Simulation:
 
     def _record_warnings(self) -> None:
         warnings = self.mujoco_warnings()
-        (self.run_dir / "mujoco_warnings.json").write_text(json.dumps(warnings, indent=2))
+        write_atomic(self.run_dir / "mujoco_warnings.json", json.dumps(warnings, indent=2))
         if warnings:
             print(f"warning: the simulator reported {warnings} in this run", file=sys.stderr)
 
@@ -343,14 +486,23 @@ class Simulation:
         self.tap()
         self._tapped = (0, 0)
         if self.signals is not None:
-            self.signals.flush()
-            self.params.flush()
+            # the chunks cover the steps up to here: the next ones start at this step
+            self.signals.flush(self.step)
+            self.params.flush(self.step)
 
     def wait_for_logs(self) -> None:
-        """Block until every flushed log chunk is on disk."""
+        """Block until every flushed log chunk and checkpoint is on disk (and listed)."""
         if self.signals is not None:
             self.signals.wait()
             self.params.wait()
+            self._join_commit()
+
+    def _join_commit(self) -> None:
+        commit, self._commit = self._commit, None
+        if commit is not None:
+            commit.join()
+            if commit.error is not None:
+                raise commit.error
 
     def _complete_observables(self, block: np.ndarray) -> None:
         for a in self.agents:
@@ -358,41 +510,103 @@ class Simulation:
 
     # ---- checkpoints -----------------------------------------------------------------
     def checkpoint(self) -> Path:
-        """Store everything needed to continue bit for bit; atomic (rename of a folder)."""
+        """Store everything needed to continue bit for bit; atomic (rename of a folder).
+
+        The buffered log rows are written first: a checkpoint closes a log chunk, so the
+        logs on disk end exactly where it starts, and it is listed in the manifest only
+        once they are on disk. Older checkpoints beyond the newest
+        :data:`KEEP_CHECKPOINTS` are deleted, except those at multiples of
+        ``checkpoint_every``.
+        """
         if self.run_dir is None:
             raise HomeokinesisError("no run directory: cannot checkpoint")
-        self.wait_for_logs()  # a checkpoint never runs ahead of the logs on disk
+        self.flush()
+        return self._checkpoint(wait=True)
+
+    def _checkpoint(self, *, wait: bool) -> Path:
+        """Write the state at this step into a temporary folder (here, on the loop's
+        thread: the state moves on), then commit it: now, or with ``wait=False`` on a
+        thread once the log chunks handed over so far are on disk."""
+        step = self.step
         root = self.run_dir / "checkpoints"
-        final = root / f"step-{self.step:010d}"
-        tmp = root / f".tmp-step-{self.step:010d}"
-        if tmp.exists():
-            shutil.rmtree(tmp)
-        tmp.mkdir(parents=True)
-        for a in self.agents:
-            a.controller.save(tmp / f"controller-{a.prefix}.npz")
-        state = {
-            "format": CHECKPOINT_FORMAT,
-            "step": self.step,
-            "mujoco": mujoco.__version__,
-            "wiring": {a.prefix: a.wiring.state() for a in self.agents},
-        }
-        (tmp / "state.json").write_text(json.dumps(state))
-        self.world.save(tmp)
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp, final)
+        final = root / f"step-{step:010d}"
+        tmp = root / f".tmp-step-{step:010d}"
+        remove_quietly(tmp)
+        try:
+            tmp.mkdir(parents=True)
+            for a in self.agents:
+                a.controller.save(tmp / f"controller-{a.prefix}.npz")
+            state = {
+                "format": CHECKPOINT_FORMAT,
+                "step": step,
+                "mujoco": mujoco.__version__,
+                "wiring": {a.prefix: a.wiring.state() for a in self.agents},
+                "config": config_mapping(self.cfg),
+            }
+            (tmp / "state.json").write_text(json.dumps(state))
+            self.world.save(tmp)
+        except OSError as exc:
+            remove_quietly(tmp)
+            name = Path(exc.filename).name if exc.filename else ""
+            raise WriteError(final / name, exc) from None
+        self._checkpointed_at = step
+        writes = [w.in_flight for w in (self.signals, self.params) if w.in_flight is not None]
+        if wait:
+            self.wait_for_logs()
+            self._commit_checkpoint(tmp, final, step)
+        else:
+            self._commit = _Commit(self, tmp, final, step, writes)
+            self._commit.start()
         return final
 
-    def restore(self, checkpoint_dir: Path) -> None:
-        """Continue from a checkpoint written by :meth:`checkpoint` of the same config."""
+    def _commit_checkpoint(self, tmp: Path, final: Path, step: int) -> None:
+        """Make the checkpoint in ``tmp`` durable, rename it to ``final``, list it in the
+        manifest, then delete the checkpoints no longer kept."""
+        try:
+            for f in tmp.iterdir():
+                fsync_file(f)
+            if final.exists():
+                shutil.rmtree(final)
+            os.replace(tmp, final)
+        except OSError as exc:
+            remove_quietly(tmp)
+            raise WriteError(final, exc) from None
+        self.manifest.add({f: {"checkpoint": step} for f in sorted(final.iterdir())})
+        kept = sorted(manifest.checkpoints(self.manifest.files()))
+        every = self.cfg.checkpoint_every
+        keep = set(kept[-KEEP_CHECKPOINTS:]) | {s for s in kept if s % every == 0}
+        gone = [s for s in kept if s not in keep]
+        if gone:
+            self.manifest.remove(lambda rel, e: e.get("checkpoint") not in gone)
+            for s in gone:
+                remove_quietly(self.run_dir / "checkpoints" / f"step-{s:010d}")
+
+    def restore(self, checkpoint_dir: Path, *, discard: bool = True) -> None:
+        """Continue from a checkpoint written by :meth:`checkpoint` of the same config.
+
+        Args:
+            checkpoint_dir: the checkpoint's folder.
+            discard: remove the log chunks from the checkpoint's step on (and their
+                manifest entries), which the continued run writes again; False leaves
+                the directory untouched (:meth:`discard_logs_from` does it later).
+
+        Raises:
+            ConfigError: this run's configuration is not the checkpoint's (naming the
+                differing settings; ``steps`` may differ).
+            HomeokinesisError: another MuJoCo version, controller, or format.
+        """
         checkpoint_dir = Path(checkpoint_dir)
-        state = json.loads((checkpoint_dir / "state.json").read_text())
-        if state.get("format") != CHECKPOINT_FORMAT:
-            raise HomeokinesisError(f"{checkpoint_dir}: unknown checkpoint format")
+        state = read_state(checkpoint_dir)
         if state["mujoco"] != mujoco.__version__:
             raise HomeokinesisError(
                 f"{checkpoint_dir} was written with MuJoCo {state['mujoco']}, this is "
                 f"{mujoco.__version__}: a bit-for-bit continuation needs the same version"
+            )
+        differ = config_differences(self.cfg, state)
+        if differ:
+            raise ConfigError(
+                f"the configuration is not the one {checkpoint_dir} was written with: "
+                f"{describe_differences(differ)}"
             )
         self.step = int(state["step"])
         self.world.load(checkpoint_dir, self.step)
@@ -407,9 +621,24 @@ class Simulation:
             a.controller, a.ctrl_stats, a.ctrl_params = ctrl, fresh.ctrl_stats, fresh.ctrl_params
             a.wiring.controller = ctrl
             a.wiring.set_state(state["wiring"][a.prefix])
-        if self.signals is not None:
-            self.signals.discard_from(self.step)
-            self.params.discard_from(self.step)
+        self._checkpointed_at = self.step
+        if discard:
+            self.discard_logs_from(self.step)
+
+    def discard_logs_from(self, step: int) -> None:
+        """Remove the log chunks whose rows start at or after ``step`` and their manifest
+        entries (before continuing from a checkpoint at ``step``)."""
+        if self.signals is None:
+            return
+        self.manifest.remove(
+            lambda rel, e: not ("stream" in e and e.get("logged", e["steps"])[0] >= step)
+        )
+        files = self.manifest.files()
+        for writer in (self.signals, self.params):
+            writer.discard_from(step)
+            listed = manifest.chunks(files, writer.stream)
+            # the next chunk's range starts where the last kept one ends
+            writer.start_step = listed[-1][1]["steps"][1] if listed else 0
 
     def model_xml(self) -> str | None:
         """The world as a model file (MJCF text), if it has one."""
@@ -428,6 +657,162 @@ def separate_step(read, wire, write, x, y, learn) -> Callable[[], None]:
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint of a run, or None."""
-    found = sorted((Path(run_dir) / "checkpoints").glob("step-*"))
+    """The newest complete checkpoint of a run (the newest listed in its manifest, or
+    the newest folder of a run without one), or None. Not verified: see rundir.resume."""
+    root = Path(run_dir) / "checkpoints"
+    try:
+        files = manifest.load(run_dir)
+    except manifest.ManifestError:
+        files = None
+    if files is not None:
+        steps = sorted(manifest.checkpoints(files))
+        return root / f"step-{steps[-1]:010d}" if steps else None
+    found = sorted(p for p in root.glob("step-*") if p.name[5:].isdigit())
     return found[-1] if found else None
+
+
+class _Commit(threading.Thread):
+    """The commit of a checkpoint once the log chunks before it are on disk."""
+
+    def __init__(self, sim: Simulation, tmp: Path, final: Path, step: int, writes: list) -> None:
+        super().__init__(name=f"checkpoint-{step}")
+        self._job = (sim, tmp, final, step, writes)
+        self.error: BaseException | None = None
+
+    def run(self) -> None:
+        sim, tmp, final, step, writes = self._job
+        try:
+            for w in writes:
+                w.join()
+            if any(w.error is not None for w in writes):
+                remove_quietly(tmp)  # its logs are not on disk: no checkpoint (wait() says why)
+                return
+            sim._commit_checkpoint(tmp, final, step)
+        except BaseException as exc:  # raised on the loop's thread by wait_for_logs()
+            remove_quietly(tmp)
+            self.error = exc
+
+
+def read_state(checkpoint_dir: Path) -> dict[str, Any]:
+    """A checkpoint's state.json, checked for its format.
+
+    Raises:
+        HomeokinesisError: it is missing, not JSON, or of an unknown format.
+    """
+    path = Path(checkpoint_dir) / "state.json"
+    try:
+        state = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise HomeokinesisError(f"{path} is missing: the checkpoint is incomplete") from None
+    except (OSError, ValueError) as exc:
+        raise HomeokinesisError(f"{path} is damaged ({exc})") from None
+    if not isinstance(state, dict) or state.get("format") not in (1, CHECKPOINT_FORMAT):
+        raise HomeokinesisError(f"{checkpoint_dir}: unknown checkpoint format")
+    return state
+
+
+def config_mapping(cfg: RunConfig) -> dict[str, Any]:
+    """The configuration as JSON data (as stored in state.json and meta.json)."""
+    return json.loads(json.dumps(to_mapping(cfg)))
+
+
+def config_differences(cfg: RunConfig, state: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """(dotted key, value in ``cfg``, value stored) for each setting that differs from the
+    configuration stored with a checkpoint; [] if none is stored (format 1).
+
+    Two things may differ: ``steps`` (a resume may extend a run), and ``set_param``
+    events at or after the checkpoint's step, which have not happened yet (``homeokinesis
+    set`` adds them while a run goes on). Everything else determined the run so far.
+    """
+    stored = state.get("config")
+    if stored is None:
+        return []
+    step = int(state.get("step", 0))
+
+    def comparable(mapping: dict[str, Any]) -> dict[str, Any]:
+        events = [
+            e
+            for e in mapping.get("events") or []
+            if not (isinstance(e, dict) and e.get("kind") == "set_param" and e["step"] >= step)
+        ]
+        return _flatten({**mapping, "events": events})
+
+    ours = comparable(config_mapping(cfg))
+    theirs = comparable(stored)
+    keys = [k for k in dict.fromkeys([*ours, *theirs]) if k != "steps"]
+    missing = object()
+    return [
+        (k, ours.get(k, missing), theirs.get(k, missing))
+        for k in keys
+        if json.dumps(ours.get(k)) != json.dumps(theirs.get(k)) or (k in ours) != (k in theirs)
+    ]
+
+
+def describe_differences(differ: list[tuple[str, Any, Any]], limit: int = 6) -> str:
+    """'controller.eps_c = 0.2 here, 0.1 in the checkpoint; seed = ...' (the first few)."""
+
+    def show(v: Any) -> str:
+        return "(unset)" if not isinstance(v, (str, int, float, bool, list, dict)) else repr(v)
+
+    parts = [f"{k} = {show(a)} here, {show(b)} in the checkpoint" for k, a, b in differ[:limit]]
+    more = f"; and {len(differ) - limit} more" if len(differ) > limit else ""
+    return "; ".join(parts) + more
+
+
+def _flatten(value: Any, prefix: str = "") -> dict[str, Any]:
+    if isinstance(value, dict):
+        out: dict[str, Any] = {}
+        for k, v in value.items():
+            out.update(_flatten(v, f"{prefix}{k}."))
+        return out or {prefix[:-1]: {}}
+    if isinstance(value, list) and any(isinstance(v, dict) for v in value):
+        out = {}
+        for i, v in enumerate(value):
+            out.update(_flatten(v, f"{prefix[:-1]}[{i}]."))
+        return out
+    return {prefix[:-1]: value}
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available for new allocations (MemAvailable), if known."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_log_memory(
+    cfg: RunConfig, n_signal_columns: int, n_param_columns: int, until: int
+) -> tuple[int, int]:
+    """Rows per chunk buffer of the signals and params streams, for a run to ``until``.
+
+    A buffer holds one chunk (``chunk_steps``, or the whole run if shorter); each stream
+    has two (one being filled, one being written).
+
+    Raises:
+        ConfigError: the buffers would take more than :data:`LOG_MEMORY_SHARE` of the
+            memory available, naming chunk_steps and the largest value that fits.
+    """
+    span = min(cfg.chunk_steps, until)
+    rows = (-(-span // cfg.log_every), -(-span // cfg.param_log_every))
+    need = 2 * 8 * (rows[0] * n_signal_columns + rows[1] * n_param_columns)
+    avail = available_memory()
+    if avail is not None and need > LOG_MEMORY_SHARE * avail:
+        per_step = 16 * (n_signal_columns / cfg.log_every + n_param_columns / cfg.param_log_every)
+        unit = math.lcm(cfg.log_every, cfg.param_log_every)
+        most = max(unit, int(LOG_MEMORY_SHARE * avail / per_step) // unit * unit)
+        raise ConfigError(
+            f"chunk_steps = {cfg.chunk_steps}: the log buffers would take {format_bytes(need)} "
+            f"(2 x {rows[0]} rows x {n_signal_columns} columns of signals, 2 x {rows[1]} rows "
+            f"x {n_param_columns} of params), more than {LOG_MEMORY_SHARE:.0%} of the "
+            f"{format_bytes(avail)} of memory available; choose chunk_steps = {most} or "
+            "less (the default is 10000; checkpoint_every must be a multiple of it)"
+        )
+    return rows
