@@ -14,17 +14,26 @@ checks, read-only views of named blocks, stats, save and load, set_param. A rule
 subclass supplies its config class, its block layout, its kernel and its initial state.
 The compiled step is offered to the runner through :meth:`Controller.kernel`, so a fused
 fast path (sensors, noise, controller, motors in one call) works for any rule.
+
+The kernels trust their state: they index ``buf`` with the dimensions and offsets in
+``ist`` and do no bounds checks (that is what makes them fast). So nothing reaches them
+unchecked: :meth:`KernelController.from_saved` checks a file's every integer and its
+parameters before building a controller, :meth:`KernelController.set_param` validates
+a new setting as the settings class does, and the step checks its input.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import math
 from pathlib import Path
 from typing import Any, ClassVar, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from homeokinesis.config import from_mapping, to_mapping
+from homeokinesis.config import TAG, field_names, from_mapping, to_mapping
+from homeokinesis.controllers.saved import FILE_FORMAT, one_line
 from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
 
 # step status codes, shared by every rule's kernel
@@ -32,7 +41,12 @@ OK = 0
 NONFINITE_INPUT = 1  # input rejected: nothing changed
 SKIPPED_INPUT = 2  # non-finite input skipped (skip_nonfinite): motors held, counter raised
 
-FILE_FORMAT = 1
+MAX_COUNT = 2**62
+"""Largest step or update count a loaded file may hold (far from int64 overflow)."""
+
+SETTING_LIMIT = 1e6
+"""Bound of the gains and rates that have no natural one: far beyond any useful value,
+far below where a step's products overflow (at 1e308 they give NaN motors)."""
 
 
 class Kernel(NamedTuple):
@@ -121,6 +135,59 @@ def check_dims(n_sensors: Any, n_motors: Any) -> tuple[int, int]:
     return int(n_sensors), int(n_motors)
 
 
+def as_real_array(x: Any, shape: tuple[int, ...], what: str = "sensor vector") -> np.ndarray:
+    """``x`` as a C-contiguous float64 array of ``shape``, or a SensorError.
+
+    Only booleans, integers and real floats are numbers here: complex values are
+    refused, not cut to their real part, and strings or objects are not parsed. NaN/Inf
+    entries pass (the kernel decides: reject or skip).
+    """
+    try:
+        arr = np.asarray(x)
+    except (TypeError, ValueError, OverflowError) as exc:  # ragged lists, odd objects
+        raise SensorError(f"{what} is not an array ({one_line(exc)}); nothing changed") from None
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise SensorError(f"{what} is complex; give real numbers; nothing changed")
+    if kind not in "biuf":
+        raise SensorError(
+            f"{what} is not numeric (dtype {arr.dtype}); give real numbers; nothing changed"
+        )
+    if arr.shape != shape:
+        raise SensorError(f"{what} must have shape {shape}, got {arr.shape}; nothing changed")
+    return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+def _not_finite(value: Any) -> bool:
+    """Whether a setting's value is a number (or holds one) that is not a finite float64."""
+    if isinstance(value, bool | np.bool_):
+        return False
+    if isinstance(value, int | float | np.integer | np.floating):
+        try:
+            return not math.isfinite(float(value))
+        except OverflowError:  # an int beyond the float range
+            return True
+    if isinstance(value, tuple | list):
+        return any(_not_finite(v) for v in value)
+    return False
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else f"{text[:37]}..."
+
+
+def nonfinite_setting(cfg: Any) -> str | None:
+    """The first setting of the dataclass ``cfg`` that is not a finite number, as a
+    message, or None. The kernels read settings as float64: inf, NaN and integers beyond
+    1.8e308 have no place there."""
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if _not_finite(value):
+            return f"{f.name} = {_short(value)}: it must be a finite number"
+    return None
+
+
 class KernelController:
     """The interface implemented over (buf, ist, par) and a compiled ``step_one``.
 
@@ -137,8 +204,16 @@ class KernelController:
         stats_fields: names of the stats entries, in order.
         fixed_settings: settings :meth:`set_param` refuses (they fix the state's shape
             or were only used at construction).
-        ist_t, ist_skipped, ist_rejected: indices in ``ist`` of the step counter, of the
-            count of skipped non-finite inputs and of rejected updates.
+        state_blocks: the layout blocks carried from step to step (parameters,
+            histories, the last output): a loaded file must have them finite. Scratch
+            and stats blocks are left out: they may hold NaN/Inf after a rejected step.
+        ist_t, ist_skipped, ist_rejected, ist_learned: indices in ``ist`` of the step
+            counter, of the counts of skipped non-finite inputs, of rejected updates and
+            of learning steps applied (-1: the rule has none).
+
+    Every other slot of ``ist`` is written at allocation from the dimensions and
+    settings (:meth:`_fixed_ist_slots`) or has a range (:meth:`_ist_ranges`), so that a
+    loaded file can be checked slot by slot.
     """
 
     rule: ClassVar[str] = ""
@@ -148,9 +223,11 @@ class KernelController:
     stats_block: ClassVar[str] = "stats"
     stats_fields: ClassVar[tuple[str, ...]] = ()
     fixed_settings: ClassVar[frozenset[str]] = frozenset()
+    state_blocks: ClassVar[tuple[str, ...]] = ()
     ist_t: ClassVar[int] = 0
     ist_skipped: ClassVar[int] = -1
     ist_rejected: ClassVar[int] = -1
+    ist_learned: ClassVar[int] = -1
 
     def __init__(
         self,
@@ -164,6 +241,9 @@ class KernelController:
         n, m = check_dims(n_sensors, n_motors)
         base = to_mapping(config) if config is not None else {}
         self.config = from_mapping(self.config_class, {**base, **overrides})
+        problem = nonfinite_setting(self.config)
+        if problem:  # the kernels read settings as float64
+            raise ConfigError(problem)
         self.n_sensors, self.n_motors = n, m
         self.seed = seed
         self._rng = np.random.default_rng(seed)
@@ -196,10 +276,11 @@ class KernelController:
         return v
 
     def _set_block(self, name: str, value: Any, shape: tuple[int, ...]) -> None:
-        """Write an initial matrix, checked for shape and finiteness."""
-        value = np.asarray(value, dtype=np.float64)
-        if value.shape != shape:
-            raise ConfigError(f"{name} must have shape {shape}, got {value.shape}")
+        """Write an initial matrix, checked for type, shape and finiteness."""
+        try:
+            value = as_real_array(value, shape, name)
+        except SensorError as exc:  # an initial matrix is a setting, not a sensor reading
+            raise ConfigError(str(exc).removesuffix("; nothing changed")) from None
         if not np.all(np.isfinite(value)):
             raise ConfigError(f"{name} has NaN or Inf entries")
         self._block(name)[:] = value.ravel()
@@ -236,18 +317,7 @@ class KernelController:
         return Kernel(type(self).step_one, self._buf, self._ist, self._par)
 
     def _check(self, x: Any) -> np.ndarray:
-        arr = np.asarray(x)
-        if np.iscomplexobj(arr):
-            raise SensorError("sensor vector is complex; give real numbers; nothing changed")
-        try:
-            arr = np.ascontiguousarray(arr, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise SensorError(f"sensor vector is not numeric ({exc}); nothing changed") from None
-        if arr.shape != self._xshape:
-            raise SensorError(
-                f"sensor vector must have shape {self._xshape}, got {arr.shape}; nothing changed"
-            )
-        return arr
+        return as_real_array(x, self._xshape)
 
     @property
     def skipped_steps(self) -> int:
@@ -262,11 +332,8 @@ class KernelController:
     def _sent_motors(self, y_sent: Any) -> tuple[np.ndarray, int]:
         """(y_sent as float64 (n_motors,), steps taken) for :meth:`set_sent_motors`, or an
         error naming the problem; nothing is written here."""
-        y = np.asarray(y_sent)
-        if np.iscomplexobj(y):
-            raise SensorError("sent motor vector is complex")
-        y = np.asarray(y, dtype=np.float64)
-        if y.shape != (self.n_motors,) or not np.all(np.isfinite(y)):
+        y = as_real_array(y_sent, self._yshape, "sent motor vector")
+        if not np.all(np.isfinite(y)):
             raise SensorError(f"sent motor vector must be finite with shape ({self.n_motors},)")
         t = int(self._ist[self.ist_t])
         if t == 0:
@@ -320,13 +387,60 @@ class KernelController:
             self.raise_for_status(status, x)
         return out
 
+    def changeable_settings(self) -> tuple[str, ...]:
+        """The settings :meth:`set_param` may change during a run."""
+        return tuple(
+            name
+            for name in field_names(self.config_class)
+            if name != TAG and name not in self.fixed_settings
+        )
+
     def set_param(self, name: str, value: Any) -> None:
-        """Change a setting at run time, validated; the state is unchanged on error."""
-        if name in self.fixed_settings:
-            raise ConfigError(f"{name} cannot change after construction; make a new controller")
-        self.config = from_mapping(self.config_class, {**to_mapping(self.config), name: value})
-        self._par[:] = self._par_from_config(self.config)
+        """Change a setting at run time, validated exactly as the settings class does.
+
+        The new settings are built with ``dataclasses.replace``, so their own checks
+        (types, ranges, choices, cross-checks) decide; a value must also be finite.
+
+        Raises:
+            ConfigError: an unknown setting, one that cannot change during a run (it
+                sizes the state or was used only at construction), or a value the
+                settings refuse; nothing changed then.
+        """
+        can = ", ".join(self.changeable_settings())
+        if name not in field_names(self.config_class):
+            raise ConfigError(
+                f"unknown setting {name!r} of {self.config_class.__name__}; valid keys that "
+                f"can change during a run: {can}"
+            )
+        if name not in self.changeable_settings():
+            raise ConfigError(f"{self._why_fixed(name)}. Settings that can change: {can}")
+        if _not_finite(value):  # checked here too: the settings class may let inf through
+            raise ConfigError(f"{name} = {_short(value)}: it must be a finite number")
+        try:
+            config = dataclasses.replace(self.config, **{name: value})
+        except ConfigError:
+            raise
+        except (TypeError, ValueError, OverflowError) as exc:  # e.g. a comparison of odd types
+            raise ConfigError(
+                f"{name} = {_short(value)} is not valid ({type(exc).__name__}: {one_line(exc)})"
+            ) from None
+        problem = nonfinite_setting(config)
+        if problem:
+            raise ConfigError(problem)
+        par = self._par_from_config(config)
+        if not np.all(np.isfinite(par)):
+            raise ConfigError(f"{name} = {_short(value)} gives the kernel a non-finite setting")
+        # nothing was written before this point: a refused value leaves the state as it was
+        self.config = config
+        self._par[:] = par
         self._after_set_param()
+
+    def _why_fixed(self, name: str) -> str:
+        """Why :meth:`set_param` refuses the setting ``name`` (not changeable)."""
+        return (
+            f"{name} cannot change during a run (it sizes the state or was used only at "
+            "construction); make a new controller"
+        )
 
     def _after_set_param(self) -> None:
         """Hook for settings mirrored in ``ist`` (e.g. skip_nonfinite)."""
@@ -348,15 +462,21 @@ class KernelController:
             np.savez(f, buf=self._buf, ist=self._ist, meta=np.array(json.dumps(meta)))
 
     @classmethod
-    def _blank(cls, n_sensors: int, n_motors: int, config: Any, seed: int | None) -> Any:
-        """A controller whose state is about to be overwritten: no init draws are made."""
+    def _bare(cls, n: int, m: int, config: Any, seed: int | None) -> Any:
+        """A controller with its dimensions and settings but no state arrays yet."""
         ctrl = cls.__new__(cls)
-        n, m = check_dims(n_sensors, n_motors)
         ctrl.config = config
         ctrl.n_sensors, ctrl.n_motors = n, m
         ctrl.seed = seed
         ctrl._rng = np.random.default_rng(seed)
         ctrl._xshape, ctrl._yshape = (n,), (m,)
+        return ctrl
+
+    @classmethod
+    def _blank(cls, n_sensors: int, n_motors: int, config: Any, seed: int | None) -> Any:
+        """A controller whose state is about to be overwritten: no init draws are made."""
+        n, m = check_dims(n_sensors, n_motors)
+        ctrl = cls._bare(n, m, config, seed)
         ctrl._allocate(ctrl._layout_for(config), ctrl._ist_size())
         return ctrl
 
@@ -367,36 +487,125 @@ class KernelController:
     def _ist_size(self) -> int:
         raise NotImplementedError
 
-    def _check_loaded(self) -> None:
-        """Hook: reject a loaded state that is inconsistent (dimensions in ``ist``)."""
+    def _fixed_ist_slots(self) -> list[int]:
+        """Slots of ``ist`` written at allocation from the dimensions and settings
+        (dimensions, block offsets, ring sizes, flags): a file must hold the same."""
+        raise NotImplementedError
+
+    def _ist_ranges(self) -> list[tuple[int, int, int]]:
+        """(slot, lowest, highest) of the other slots of ``ist`` that are not counters."""
+        return []
+
+    def _counter_slots(self) -> dict[str, int]:
+        slots = {
+            "steps": self.ist_t,
+            "skipped steps": self.ist_skipped,
+            "rejected updates": self.ist_rejected,
+            "learning steps": self.ist_learned,
+        }
+        return {what: i for what, i in slots.items() if i >= 0}
+
+    def _state_problem(self, buf: np.ndarray, ist: np.ndarray) -> str | None:
+        """What is wrong with the saved arrays for this freshly allocated controller, or
+        None. Its own ``ist`` holds what the dimensions and settings give."""
+        fresh = self._ist
+        for i in self._fixed_ist_slots():
+            if ist[i] != fresh[i]:
+                return (
+                    f"saved controller state does not match its configuration: ist[{i}] is "
+                    f"{ist[i]}, its dimensions and settings give {fresh[i]}"
+                )
+        counts = {what: int(ist[i]) for what, i in self._counter_slots().items()}
+        for what, count in counts.items():
+            if not 0 <= count <= MAX_COUNT:
+                return f"its count of {what} is {count}, not in [0, {MAX_COUNT}]"
+        updates = counts.get("learning steps", 0) + counts.get("rejected updates", 0)
+        if updates > counts["steps"]:
+            return f"it counts {updates} learning updates in {counts['steps']} steps"
+        for i, low, high in self._ist_ranges():
+            if not low <= ist[i] <= high:
+                return f"ist[{i}] is {ist[i]}, not in [{low}, {high}]"
+        # NaN or Inf in a parameter or a history would be stepped on forever
+        for name in self.state_blocks:
+            if name not in self._layout:
+                continue
+            off, size = self._layout[name]
+            bad = np.flatnonzero(~np.isfinite(buf[off : off + size]))
+            if bad.size:
+                return f"its {name} has NaN or Inf (entries {bad[:8].tolist()})"
+        off, size = self._layout["y"]
+        y = buf[off : off + size]
+        outside = np.flatnonzero(np.abs(y) > 1.0)
+        if outside.size:  # y is what a skipped input holds as the motors
+            return (
+                f"its last motor output y is outside [-1, 1] (entries {outside[:8].tolist()}: "
+                f"{y[outside[:8]].tolist()})"
+            )
+        return None
 
     @classmethod
     def from_saved(cls, meta: dict[str, Any], buf: np.ndarray, ist: np.ndarray, source: str) -> Any:
-        """Rebuild from the contents of a saved file (see :func:`load_controller`)."""
-        config = from_mapping(cls.config_class, meta["config"])
-        ctrl = cls._blank(meta["n_sensors"], meta["n_motors"], config, meta["seed"])
-        if buf.shape != ctrl._buf.shape or ist.shape != ctrl._ist.shape:
-            raise HomeokinesisError(
-                f"{source}: saved controller state does not match its configuration"
+        """Rebuild from the contents of a saved file (see :func:`load_controller`).
+
+        Nothing in the file is trusted, since the kernel indexes without bounds checks:
+        the dimensions and settings are validated; ``buf`` and ``ist`` must have the
+        sizes they give (checked before anything is allocated); every slot of ``ist``
+        must be what they give or in its range; parameters and histories must be
+        finite, the last output in [-1, 1]; the random state must be a valid one.
+
+        Raises:
+            HomeokinesisError: one line naming ``source`` and what is wrong.
+            ConfigError: the saved settings are invalid (naming the file and the key).
+        """
+
+        def damaged(what: str) -> HomeokinesisError:
+            return HomeokinesisError(f"{source}: damaged controller file: {one_line(what)}")
+
+        missing = [k for k in ("n_sensors", "n_motors", "config", "rng") if k not in meta]
+        if missing:
+            raise damaged(f"its metadata lacks {', '.join(missing)}")
+        try:
+            n, m = check_dims(meta["n_sensors"], meta["n_motors"])
+        except ConfigError as exc:
+            raise damaged(str(exc)) from None
+        seed = meta.get("seed")
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int) or seed < 0):
+            raise damaged(f"its seed must be a non-negative integer or null, got {_short(seed)}")
+        if not isinstance(meta["config"], dict):
+            raise damaged("its settings are not a table")
+        try:
+            config = from_mapping(cls.config_class, meta["config"])
+            problem = nonfinite_setting(config)
+            if problem:
+                raise ConfigError(problem)
+            ctrl = cls._bare(n, m, config, seed)
+            layout = ctrl._layout_for(config)
+        except ConfigError as exc:
+            raise ConfigError(f"{source}: saved settings: {one_line(exc)}") from None
+        except (TypeError, ValueError, OverflowError) as exc:  # e.g. an int beyond float
+            raise ConfigError(
+                f"{source}: saved settings: {type(exc).__name__}: {one_line(exc)}"
+            ) from None
+        size, ist_size = layout["_total"][0], ctrl._ist_size()
+        # before allocating: forged dimensions could ask for terabytes
+        if buf.shape != (size,) or ist.shape != (ist_size,):
+            raise damaged(
+                f"saved controller state does not match its configuration: buf has "
+                f"{buf.size} values and ist {ist.size}, n_sensors = {n}, n_motors = {m} "
+                f"and its settings need {size} and {ist_size}"
             )
         if buf.dtype != np.float64 or ist.dtype != np.int64:
-            raise HomeokinesisError(f"{source}: saved controller state has the wrong types")
+            raise damaged("its state arrays have the wrong types")
+        ctrl._allocate(layout, ist_size)
+        problem = ctrl._state_problem(buf, ist)
+        if problem:
+            raise damaged(problem)
         ctrl._buf[:] = buf
         ctrl._ist[:] = ist
-        ctrl._check_loaded()
-        ctrl._rng.bit_generator.state = meta["rng"]
+        try:
+            ctrl._rng.bit_generator.state = meta["rng"]
+        except (TypeError, ValueError, KeyError, OverflowError) as exc:
+            raise damaged(
+                f"its random generator state is invalid ({type(exc).__name__}: {exc})"
+            ) from None
         return ctrl
-
-
-def read_saved(path: str | Path) -> tuple[dict[str, Any], np.ndarray, np.ndarray]:
-    """(meta, buf, ist) of a file written by :meth:`KernelController.save`."""
-    try:
-        with np.load(path, allow_pickle=False) as f:
-            meta = json.loads(str(f["meta"]))
-            buf = f["buf"].copy()
-            ist = f["ist"].copy()
-    except (OSError, ValueError, KeyError) as exc:
-        raise HomeokinesisError(f"{path}: not a controller file ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FILE_FORMAT:
-        raise HomeokinesisError(f"{path}: unknown controller file format")
-    return meta, buf, ist

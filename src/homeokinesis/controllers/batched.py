@@ -18,7 +18,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
-from homeokinesis.controllers.base import NONFINITE_INPUT, KernelController
+from homeokinesis.controllers.base import NONFINITE_INPUT, KernelController, as_real_array
 from homeokinesis.controllers.fused import batch_step
 from homeokinesis.controllers.registry import make_controller
 from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
@@ -108,13 +108,7 @@ class Batched:
 
     def _run(self, X: Any, learn: bool) -> np.ndarray:
         if type(X) is not np.ndarray or X.dtype != np.float64 or X.shape != self._xshape:
-            if np.iscomplexobj(X):
-                raise SensorError("sensor batch is complex; give real numbers; nothing changed")
-            X = np.ascontiguousarray(X, dtype=np.float64)
-            if X.shape != self._xshape:
-                raise SensorError(
-                    f"sensor batch must have shape {self._xshape}, got {X.shape}; nothing changed"
-                )
+            X = as_real_array(X, self._xshape, "sensor batch")
         Y = np.empty((self.batch, self.n_motors))
         if self.threads > 1:
             previous = nb.get_num_threads()

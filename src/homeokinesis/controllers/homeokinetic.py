@@ -22,7 +22,7 @@ import numpy as np
 
 from homeokinesis.config import param, validate
 from homeokinesis.controllers import kernel as K
-from homeokinesis.controllers.base import KernelController
+from homeokinesis.controllers.base import KernelController, as_real_array
 from homeokinesis.controllers.rule import (
     DEFAULT_REGULARIZATION,
     DEFAULT_SINGULAR_RCOND,
@@ -155,9 +155,12 @@ class Homeokinetic(KernelController):
             "init_max_draws",
         }
     )
+    # carried from step to step; the rest of buf is scratch and stats
+    state_blocks = ("C", "h", "A", "b", "xraw", "xin", "ysent", "y")
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
     ist_rejected = K.I_REJECTED
+    ist_learned = K.I_LEARNED
 
     def __init__(
         self,
@@ -202,11 +205,8 @@ class Homeokinetic(KernelController):
         self._allocate(self._layout_for(self.config), K.IST_SIZE)
         self._init_parameters(*self._given)
 
-    def _check_loaded(self) -> None:
-        cfg = self.config
-        want = (self.n_sensors, self.n_motors, cfg.s4avg, cfg.s4delay)
-        if tuple(self._ist[[K.I_N, K.I_M, K.I_AVG, K.I_DELAY]]) != want:
-            raise HomeokinesisError("saved controller state does not match its configuration")
+    def _fixed_ist_slots(self) -> list[int]:
+        return [K.I_N, K.I_M, K.I_AVG, K.I_DELAY, K.I_BIAS, K.I_SKIP_NONFINITE]
 
     def _after_set_param(self) -> None:
         self._ist[K.I_SKIP_NONFINITE] = int(self.config.skip_nonfinite)
@@ -330,6 +330,7 @@ class Homeokinetic(KernelController):
         d = self.config.s4delay
         if self._ist[K.I_T] < d:
             raise HomeokinesisError("no history yet: take at least s4delay steps first")
+        x_next = as_real_array(x_next, (self.n_sensors,), "x_next")
         xd = self._history("xin", self.n_sensors, d)
         yd = self._history("ysent", self.n_motors, d)
         b = self.b[None] if self.config.model_bias else None
@@ -340,7 +341,7 @@ class Homeokinetic(KernelController):
                 self.A[None],
                 xd[None],
                 yd[None],
-                np.asarray(x_next, dtype=np.float64)[None],
+                x_next[None],
                 b,
                 solve=self.config.solve,
                 regularization=self.config.regularization,

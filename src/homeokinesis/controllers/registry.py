@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from homeokinesis.config import from_mapping, to_mapping
-from homeokinesis.controllers.base import Controller, read_saved
+from homeokinesis.controllers.base import Controller
+from homeokinesis.controllers.saved import one_line, read_saved
 from homeokinesis.errors import ConfigError, HomeokinesisError
 
 LpzAdapter = Callable[..., tuple[dict[str, Any], dict[str, Any]]]
@@ -109,19 +110,54 @@ def make_controller(
     return entry.controller(n_sensors, n_motors, config=cfg, seed=seed)
 
 
-def load_controller(path: str | Path) -> Controller:
-    """Load a controller stored by its ``save``, of whichever rule; it continues bit for bit."""
+def load_controller(
+    path: str | Path,
+    *,
+    rule: str | None = None,
+    n_sensors: int | None = None,
+    n_motors: int | None = None,
+) -> Controller:
+    """Load a controller stored by its ``save``, of whichever rule; it continues bit for bit.
+
+    The file is checked against its own metadata before a controller is built (see
+    :meth:`homeokinesis.controllers.base.KernelController.from_saved`): a damaged,
+    truncated, edited or foreign file is an error, never a crash or a controller that
+    steps on NaN.
+
+    Args:
+        path: the file.
+        rule, n_sensors, n_motors: if given, what the file must hold. A caller that
+            hands the controller's compiled step its own arrays (the fused step of a
+            restored run) must check the dimensions: the kernel does not.
+
+    Raises:
+        HomeokinesisError: one line naming the file and what is wrong with it
+            (ConfigError where its settings are invalid).
+    """
     meta, buf, ist = read_saved(path)
-    rule = meta.get("rule")
-    if rule is None:  # files of format 1 written before there were several rules
+    saved = meta.get("rule")
+    if saved is None:  # files of format 1 written before there were several rules
         by_class = {r.controller.__name__: r.name for r in RULES.values()}
-        rule = by_class.get(meta.get("class"))
-    if rule not in RULES:
-        raise HomeokinesisError(f"{path}: unknown controller rule {rule!r}")
+        cls = meta.get("class")
+        saved = by_class.get(cls) if isinstance(cls, str) else None
+    if not isinstance(saved, str) or saved not in RULES:
+        raise HomeokinesisError(
+            f"{path}: unknown controller rule {repr(saved)[:40]}; valid rules: {', '.join(RULES)}"
+        )
     try:
-        return RULES[rule].controller.from_saved(meta, buf, ist, str(path))
-    except (KeyError, TypeError) as exc:
-        raise HomeokinesisError(f"{path}: damaged controller file ({exc!r})") from None
+        ctrl = RULES[saved].controller.from_saved(meta, buf, ist, str(path))
+    except HomeokinesisError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, OverflowError) as exc:
+        # a last net: from_saved checks what it reads, so this names a gap in its checks
+        raise HomeokinesisError(
+            f"{path}: damaged controller file ({type(exc).__name__}: {one_line(exc)})"
+        ) from None
+    for key, want in (("rule", rule), ("n_sensors", n_sensors), ("n_motors", n_motors)):
+        got = getattr(ctrl, key)
+        if want is not None and got != want:
+            raise HomeokinesisError(f"{path}: the controller has {key} = {got!r}, not {want!r}")
+    return ctrl
 
 
 def from_lpzrobots(

@@ -124,10 +124,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from homeokinesis.config import param, validate
-from homeokinesis.controllers.base import KernelController, check_dims
+from homeokinesis.controllers.base import SETTING_LIMIT, KernelController, check_dims
 from homeokinesis.controllers.dep import kernel as K
 from homeokinesis.controllers.dep.rule import deprl_model, initial_model
-from homeokinesis.errors import ConfigError, HomeokinesisError
+from homeokinesis.errors import ConfigError
 
 VARIANTS = ("lpzrobots", "deprl")
 NORMALIZATIONS = ("independent", "global", "none")
@@ -192,7 +192,8 @@ class DEPConfig:
     )
     # ---- variant lpzrobots (LpzRobots' names)
     urate: float = param(0.1, "lpzrobots: update rate of C_update towards mu v^T", ge=0.0)
-    synboost: float = param(5.0, "lpzrobots: gain of the normalised C", ge=0.0)
+    # the bounds (SETTING_LIMIT) keep the normalised C finite; at 1e308 it is not
+    synboost: float = param(5.0, "lpzrobots: gain of the normalised C", ge=0.0, le=SETTING_LIMIT)
     indnorm: int = param(
         1,
         "lpzrobots: normalisation of C: 1 per motor row (rows of C A get norm 0.3 "
@@ -218,7 +219,9 @@ class DEPConfig:
     )
     init_model: bool = param(True, "lpzrobots: A = identity (two stacked if n >= 2m); False: A = 0")
     # ---- variant deprl (DEP-RL's names)
-    kappa: float = param(100.0, "deprl: gain in y = tanh(kappa q/|q| + h)", gt=0.0)
+    kappa: float = param(
+        100.0, "deprl: gain in y = tanh(kappa q/|q| + h)", gt=0.0, le=SETTING_LIMIT
+    )
     tau: int = param(20, "deprl: window of the sum forming C, steps", ge=3)
     bias_rate: float = param(2e-5, "deprl: learning rate of the bias h (negative: h = 0)")
     time_dist: int = param(5, "deprl: steps from v to chi", ge=0, le=1_000_000)
@@ -299,7 +302,13 @@ class DEP(KernelController):
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
     ist_rejected = K.I_REJECTED
+    ist_learned = K.I_LEARNED
     param_blocks: ClassVar[dict[str, Any]] = {}
+    # carried from step to step, of either variant; the rest of buf is scratch and stats
+    state_blocks = (
+        *("C", "C_update", "h", "A", "M", "normmot"),
+        *("x_smooth", "X", "dX", "Y", "y", "y_prev"),
+    )
 
     # ---- state -----------------------------------------------------------------------
     def _layout_for(self, cfg: DEPConfig) -> dict[str, tuple[int, int]]:
@@ -344,7 +353,6 @@ class DEP(KernelController):
         ist[K.I_BUFSIZE] = cfg.buffer_size if deprl else K.RING
         ist[K.I_SKIP_NONFINITE] = int(cfg.skip_nonfinite)
         K.write_layout(ist, layout)
-        self._fixed_ist = ist[self._fixed_slots()].copy()
         mn = lambda n, m: (m, n)  # noqa: E731
         blocks: dict[str, Any] = {"C": mn, "C_update": mn, "h": lambda n, m: (m,)}
         if deprl:
@@ -356,9 +364,15 @@ class DEP(KernelController):
             self.stats_fields = K.LPZ_STATS
         self.param_blocks = blocks
 
-    @staticmethod
-    def _fixed_slots() -> list[int]:
-        return [K.I_N, K.I_M, K.I_VARIANT, K.I_BUFSIZE, *range(K.O_C, K.IST_SIZE)]
+    def _fixed_ist_slots(self) -> list[int]:
+        return [
+            K.I_N,
+            K.I_M,
+            K.I_VARIANT,
+            K.I_BUFSIZE,
+            K.I_SKIP_NONFINITE,
+            *range(K.O_C, K.IST_SIZE),
+        ]
 
     def _init_state(self) -> None:
         self._allocate(self._layout_for(self.config), K.IST_SIZE)
@@ -369,11 +383,24 @@ class DEP(KernelController):
             self._set_block("C_update", cfg.init_feedback_strength * np.eye(m, n), (m, n))
             self._set_block("A", initial_model(n, m, cfg.init_model), (n, m))
 
-    def _check_loaded(self) -> None:
-        if not np.array_equal(self._ist[self._fixed_slots()], self._fixed_ist):
-            raise HomeokinesisError("saved controller state does not match its configuration")
-        if self._ist[K.I_SKIP_NONFINITE] != int(self.config.skip_nonfinite):
-            raise HomeokinesisError("saved controller state does not match its configuration")
+    def _other_variant(self) -> tuple[str, tuple[str, ...]]:
+        if self.config.variant == "lpzrobots":
+            return "deprl", DEPRL_ONLY
+        return "lpzrobots", LPZ_ONLY
+
+    def changeable_settings(self) -> tuple[str, ...]:
+        # the other variant's settings do nothing here, so they are not offered either
+        other = self._other_variant()[1]
+        return tuple(k for k in super().changeable_settings() if k not in other)
+
+    def _why_fixed(self, name: str) -> str:
+        other, names = self._other_variant()
+        if name in names and name not in self.fixed_settings:
+            return (
+                f"{name} is a setting of variant {other!r}; variant {self.variant!r} does "
+                "not use it"
+            )
+        return super()._why_fixed(name)
 
     def _after_set_param(self) -> None:
         self._ist[K.I_SKIP_NONFINITE] = int(self.config.skip_nonfinite)

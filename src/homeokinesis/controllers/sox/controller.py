@@ -13,10 +13,10 @@ from typing import Any, ClassVar
 import numpy as np
 
 from homeokinesis.config import param, validate
-from homeokinesis.controllers.base import KernelController
+from homeokinesis.controllers.base import SETTING_LIMIT, KernelController
 from homeokinesis.controllers.sox import kernel as K
 from homeokinesis.controllers.sox.rule import SoxParams
-from homeokinesis.errors import ConfigError, HomeokinesisError
+from homeokinesis.errors import ConfigError
 
 MAX_STEPS4 = K.BUFFER - 1  # s4avg and s4delay are at most buffer length - 1 = 9
 
@@ -29,8 +29,19 @@ class SoxConfig:
     eps_c: float = param(0.1, "learning rate of the controller C, h (epsC)", ge=0.0)
     eps_a: float = param(0.1, "learning rate of the model A, S, b (epsA)", ge=0.0)
     sense: float = param(1.0, "sensitivity: eps = 2 sense mu o (C v) in the C, h update")
-    creativity: float = param(0.0, "the controller acts on x_smooth + creativity * v_avg")
-    harmony: float = param(0.0, "C learns towards v + harmony x, h gets harmony * mu")
+    # the bounds (SETTING_LIMIT) keep the step's products finite; at 1e308 they are not
+    creativity: float = param(
+        0.0,
+        "the controller acts on x_smooth + creativity * v_avg",
+        ge=-SETTING_LIMIT,
+        le=SETTING_LIMIT,
+    )
+    harmony: float = param(
+        0.0,
+        "C learns towards v + harmony x, h gets harmony * mu",
+        ge=-SETTING_LIMIT,
+        le=SETTING_LIMIT,
+    )
     causeaware: float | None = param(
         None,
         "weight of eta = pinv(A) xi in the model's target y_r + causeaware eta; "
@@ -42,7 +53,10 @@ class SoxConfig:
         choices=(0, 1, 2, 3),
     )
     damping: float = param(
-        1e-5, "pull of A to I, C to 1.2 I (cubic) and decay of S (x10) and b", ge=0.0
+        1e-5,
+        "pull of A to I, C to 1.2 I (cubic) and decay of S (x10) and b",
+        ge=0.0,
+        le=SETTING_LIMIT,
     )
     logarithmic: bool = param(False, "scale the C, h update by 0.1/(v.v + 0.001) (Logarithmic)")
     s4avg: int = param(
@@ -58,7 +72,7 @@ class SoxConfig:
     init_feedback_strength: float = param(1.0, "initial C = init_feedback_strength * I")
     clip_model: float = param(0.1, "each element of an A, S, b update is clipped to +-this", gt=0.0)
     clip_controller: float = param(
-        0.05, "each element of a C, h update is clipped to +-this", gt=0.0
+        0.05, "each element of a C, h update is clipped to +-this", gt=0.0, le=SETTING_LIMIT
     )
     skip_nonfinite: bool = param(
         False, "on NaN/Inf input hold the motors and count a skipped step instead of raising"
@@ -155,9 +169,12 @@ class Sox(KernelController):
     # switch read at every step (s4avg is only a smoothing rate here, s4delay picks a
     # slot of the fixed-length buffers), so it may change at run time
     fixed_settings = frozenset({"init_feedback_strength"})
+    # carried from step to step; the rest of buf is scratch, stats and the latest L
+    state_blocks = ("C", "h", "A", "S", "b", "v_avg", "x_smooth", "X", "Y", "y")
     ist_t = K.I_T
     ist_skipped = K.I_SKIPPED
     ist_rejected = K.I_REJECTED
+    ist_learned = K.I_LEARNED
 
     # ---- state -----------------------------------------------------------------------
     def _layout_for(self, cfg: SoxConfig) -> dict[str, tuple[int, int]]:
@@ -182,13 +199,13 @@ class Sox(KernelController):
         self._set_block("A", np.eye(n, m), (n, m))
         self._set_block("S", 0.05 * np.eye(n), (n, n))
 
-    def _check_loaded(self) -> None:
-        if (
-            int(self._ist[K.I_N]) != self.n_sensors
-            or int(self._ist[K.I_M]) != self.n_motors
-            or not K.offsets_match(self._ist, self._layout)
-        ):
-            raise HomeokinesisError("saved controller state does not match its configuration")
+    def _fixed_ist_slots(self) -> list[int]:
+        return [K.I_N, K.I_M, *range(K.I_OFF, K.I_PIV)]
+
+    def _ist_ranges(self) -> list[tuple[int, int, int]]:
+        # the row order of the latest LU factorisation: rows of a k x k matrix
+        k = max(self.n_sensors, self.n_motors)
+        return [(i, 0, k - 1) for i in range(K.I_PIV, K.I_PIV + k)]
 
     # ---- views -----------------------------------------------------------------------
     @property

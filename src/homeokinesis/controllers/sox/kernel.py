@@ -191,10 +191,6 @@ def write_offsets(ist: np.ndarray, lay: dict[str, tuple[int, int]]) -> None:
         ist[I_OFF + i] = lay[name][0]
 
 
-def offsets_match(ist: np.ndarray, lay: dict[str, tuple[int, int]]) -> bool:
-    return all(int(ist[I_OFF + i]) == lay[name][0] for i, name in enumerate(BLOCKS))
-
-
 # ---- pointers into buf ---------------------------------------------------------------------
 # step_one turns its arrays into raw pointers at once and everything below works on those.
 # A numba function taking an array (even a view without reference count) increments and
@@ -202,8 +198,8 @@ def offsets_match(ist: np.ndarray, lay: dict[str, tuple[int, int]]) -> bool:
 # gives up on the larger functions: an atomic operation or a call each, which at n = 5
 # costs more than the arithmetic. Pointers have no reference count, and indexing them has
 # no negative-index check. buf and ist are the controller's own C-contiguous arrays and
-# the offsets are checked when a state is loaded (offsets_match), so every access lies
-# inside them.
+# the offsets are checked when a state is loaded (Sox._fixed_ist_slots), so every access
+# lies inside them.
 @intrinsic
 def _ptr(typingctx, base, off):
     """The address of base[off], base a C-contiguous array or a pointer (no checks)."""
