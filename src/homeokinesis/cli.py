@@ -73,7 +73,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         options = {"overlay": True} if args.overlay else {}
         print(f"video: {render_run_video(out, **options)}", file=sys.stderr)
         write_report(out)  # again, now with the video
-    return 130 if sim.interrupted else 0
+    return 128 + sim.stop_signal if sim.interrupted and sim.stop_signal else 0
 
 
 def render_run_video(run_dir: Path, **options: Any) -> Path:
@@ -131,7 +131,7 @@ def _cmd_resume(args: argparse.Namespace) -> int:
     print(f"resuming {args.dir} at step {sim.step} of {sim.cfg.steps}", file=sys.stderr)
     rundir.execute(sim, sim.cfg.steps, progress=not args.quiet)
     _summary(Path(args.dir))
-    return 130 if sim.interrupted else 0
+    return 128 + sim.stop_signal if sim.interrupted and sim.stop_signal else 0
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -143,6 +143,15 @@ def _cmd_plot(args: argparse.Namespace) -> int:
     for p in make_plots(Path(args.dir)):
         print(p)
     print(write_report(Path(args.dir)))
+    return 0
+
+
+def _cmd_set(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment import control
+
+    [(key, value)] = _settings([args.setting])
+    step = control.request(Path(args.dir), key, value, agent=args.agent or "")
+    print(f"{key} = {value} applied at step {step}, recorded in {Path(args.dir) / 'config.toml'}")
     return 0
 
 
@@ -317,6 +326,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("dir")
     pl.set_defaults(func=_cmd_plot)
 
+    st = sub.add_parser(
+        "set", help="change a controller setting of the run going on in DIR, between two steps"
+    )
+    st.add_argument("dir")
+    st.add_argument("setting", metavar="KEY=VALUE", help="e.g. controller.eps_c=0.05")
+    st.add_argument("--agent", help="only this agent (default: every agent)")
+    st.set_defaults(func=_cmd_set)
+
     rp = sub.add_parser("report", help="(re)write report.html of a run or a sweep folder")
     rp.add_argument("dir")
     rp.set_defaults(func=_cmd_report)
@@ -358,13 +375,43 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script."""
-    args = build_parser().parse_args(argv)
+    """Entry point of the console script.
+
+    Exit status: 0 done; 2 an error (one line on stderr: what was wrong and what to do);
+    128 + signal when stopped by one (130 Ctrl-C, 143 SIGTERM), whenever it comes.
+    """
+    from homeokinesis.experiment import interrupts
+
+    interrupts.install()  # SIGTERM outside a run's loop: a message and 143, not silence
     try:
+        args = build_parser().parse_args(argv)
         return args.func(args)
+    except KeyboardInterrupt as exc:
+        message = getattr(exc, "message", "") or (
+            "stopped; run the command again to finish its work"
+        )
+        print(f"homeokinesis: {message}", file=sys.stderr)
+        return interrupts.exit_status(exc)
     except HomeokinesisError as exc:
-        print(f"homeokinesis: error: {exc}", file=sys.stderr)
+        print(f"homeokinesis: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except MemoryError:
+        print(
+            "homeokinesis: error: out of memory; choose smaller settings (e.g. chunk_steps)",
+            file=sys.stderr,
+        )
+        return 2
+    except OSError as exc:
+        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
+        reason = exc.strerror or str(exc)
+        print(f"homeokinesis: error: cannot access{where}: {reason}", file=sys.stderr)
+        return 2
+
+
+def _one_line(exc: BaseException) -> str:
+    """An error's message with its notes (e.g. what a failed run saved), on one line."""
+    parts = [str(exc), *getattr(exc, "__notes__", ())]
+    return " ".join(" ".join(p.split()) for p in parts if p)
 
 
 if __name__ == "__main__":

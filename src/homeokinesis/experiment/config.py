@@ -176,9 +176,9 @@ class RunConfig:
             if e.kind == "set_param":
                 self._check_set_param(e)
 
-    def _check_set_param(self, e: Event) -> None:
-        """A set_param event names a setting the rule can change during a run, and its
-        value is valid for it (as the rule's settings validate it)."""
+    def _check_set_param(self, e: Event, *, value: bool = True) -> None:
+        """A set_param event names a setting the rule can change during a run, and (with
+        ``value``) its value is valid for it (as the rule's settings validate it)."""
         rule = self.controller.rule
         fixed = getattr(RULES[rule].controller, "fixed_settings", frozenset())
         names = [f.name for f in dataclasses.fields(self.controller) if f.name != TAG]
@@ -193,14 +193,16 @@ class RunConfig:
                 f"{where}: {e.target} of rule {rule!r} cannot change during a run (it sizes "
                 f"the state or is used only at the start); these can: {', '.join(can)}"
             )
+        if not value:
+            return
         field = next(f for f in dataclasses.fields(self.controller) if f.name == e.target)
-        value: Any = e.value
+        new: Any = e.value
         if typing.get_type_hints(type(self.controller))[field.name] is int:
-            if value != int(value):
-                raise ConfigError(f"{where}: {e.target} takes an integer, got {value}")
-            value = int(value)
+            if new != int(new):
+                raise ConfigError(f"{where}: {e.target} takes an integer, got {new}")
+            new = int(new)
         try:
-            dataclasses.replace(self.controller, **{e.target: value})
+            dataclasses.replace(self.controller, **{e.target: new})
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
 

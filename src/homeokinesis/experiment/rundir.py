@@ -179,8 +179,10 @@ def read_config(run_dir: Path) -> RunConfig:
 
 def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation:
     """Run ``sim`` to step ``until`` with a progress bar; metrics and plots at the end."""
+    from homeokinesis.experiment import control
     from homeokinesis.experiment.progress import progress_bar
 
+    control.attach(sim)  # `homeokinesis set DIR key=value` reaches the run
     show = progress_bar(until, sim.step) if progress else None
     try:
         sim.run(until, progress=show)
