@@ -611,7 +611,13 @@ class Simulation:
         self.step = int(state["step"])
         self.world.load(checkpoint_dir, self.step)
         for a in self.agents:
-            ctrl = load_controller(checkpoint_dir / f"controller-{a.prefix}.npz")
+            # the file must fit this run's arrays: the fused step indexes them unchecked
+            ctrl = load_controller(
+                checkpoint_dir / f"controller-{a.prefix}.npz",
+                rule=a.controller.rule,
+                n_sensors=a.robot.n_sensors,
+                n_motors=a.robot.n_motors,
+            )
             if ctrl.stats_names() != a.controller.stats_names() or ctrl.rule != a.controller.rule:
                 raise HomeokinesisError(
                     f"{checkpoint_dir}: its controller ({ctrl.rule}) does not match the run's "
