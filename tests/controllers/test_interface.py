@@ -103,13 +103,16 @@ def test_step_no_learning_freezes_parameters(rule):
             assert np.array_equal(before[k], after[k]), k
 
 
+@pytest.mark.parametrize("own", [True, False], ids=["cached", "closure"])
 @pytest.mark.parametrize("rule", ALL)
-def test_fused_step_equals_separate_calls(rule):
-    """The runner's one-call path gives the same numbers as step() to the bit."""
+def test_fused_step_equals_separate_calls(rule, own):
+    """The runner's one-call path gives the same numbers as step() to the bit: each
+    rule's own cached wired_step, and the closure built for a rule without one."""
     a = make_controller(rule, 3, 3, seed=4)
     b = make_controller(rule, 3, 3, seed=4)
     k = b.kernel()
-    wired = fused_step(k.step_one)
+    assert k.wired is not None  # every rule of ours has its own
+    wired = k.wired if own else fused_step(k.step_one)
     rng = np.random.default_rng(1)
     src = np.zeros(3)
     x, noisy, y, dst = np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)

@@ -56,6 +56,8 @@ class Kernel(NamedTuple):
     buf: np.ndarray
     ist: np.ndarray
     par: np.ndarray
+    # the rule's own compiled and cached fused step (controllers/fused.py), if it has one
+    wired: Any = None
 
 
 @runtime_checkable
@@ -314,7 +316,13 @@ class KernelController:
         return out
 
     def kernel(self) -> Kernel | None:
-        return Kernel(type(self).step_one, self._buf, self._ist, self._par)
+        return Kernel(
+            type(self).step_one,
+            self._buf,
+            self._ist,
+            self._par,
+            getattr(type(self), "wired_step", None),
+        )
 
     def _check(self, x: Any) -> np.ndarray:
         return as_real_array(x, self._xshape)

@@ -2,10 +2,12 @@
 
 For a robot whose sensors and motors are linear in two arrays (x = src / divisor,
 dst = y * gain), the four Python calls of a control step (read, add noise, step, write)
-cost more than the arithmetic at small n. :func:`fused_step` builds, once per rule's
-compiled ``step_one`` (see :class:`homeokinesis.controllers.base.Kernel`), one compiled
-function doing all four. It does the same arithmetic in the same order as the separate
-calls, so results are identical to the bit (tested).
+cost more than the arithmetic at small n. Each of our rules defines that one compiled
+function, ``wired_step``, beside its kernel, where numba caches it on disk (the
+``wired`` of :class:`homeokinesis.controllers.base.Kernel`); for a rule without one
+:func:`fused_step` builds it around the rule's ``step_one`` once per process (a closure:
+compiled anew in every process). Both do the same arithmetic in the same order as the
+separate calls, so results are identical to the bit (tested).
 """
 
 from __future__ import annotations

@@ -135,6 +135,7 @@ class Homeokinetic(KernelController):
     rule = "homeokinetic"
     config_class = HomeokineticConfig
     step_one = K.step_one
+    wired_step = K.wired_step
     param_blocks: ClassVar[dict[str, Any]] = {
         "C": lambda n, m: (m, n),
         "h": lambda n, m: (m,),

@@ -440,7 +440,7 @@ class Simulation:
         zeros = np.zeros_like(x)
         has_noise = wiring.config.sensor_noise.kind != "none"
         sample = wiring.sensor_noise.sample
-        wired = fused_step(kernel.step_one)
+        wired = kernel.wired if kernel.wired is not None else fused_step(kernel.step_one)
         buf, ist, par = kernel.buf, kernel.ist, kernel.par
         check = ctrl.raise_for_status
 
@@ -527,6 +527,7 @@ class Simulation:
         """Write the state at this step into a temporary folder (here, on the loop's
         thread: the state moves on), then commit it: now, or with ``wait=False`` on a
         thread once the log chunks handed over so far are on disk."""
+        self._join_commit()  # one at a time (e.g. checkpoint() right after a boundary's)
         step = self.step
         root = self.run_dir / "checkpoints"
         final = root / f"step-{step:010d}"

@@ -102,15 +102,10 @@ the figures of each metric against each swept setting.
 ``NUMBA_NUM_THREADS`` set to 1 in their environment, so that N workers use N cores and
 do not fight over them. ``--workers 1`` (or a single run to do) runs in this process
 (handy for a debugger).
-The rules' compiled kernels use numba's ``cache=True``: they are compiled once into
-``__pycache__`` next to their source (or numba's user cache where that is read-only) and
-every worker loads them from there, so workers do not recompile them. The fused
-sensor-to-motor step (:mod:`homeokinesis.controllers.fused`) is a closure over a rule's
-kernel that numba cannot cache on disk (about 5 s to compile, in every process), so a
-sweep uses it only where a worker's share is at least ``FUSE_MIN_STEPS`` (2 million)
-control steps, where its ~4 us a step pays that back; otherwise the runs take the
-separate calls, which give the same numbers bit for bit. Workers live for the whole
-sweep, so a compile is paid once per worker, never once per run.
+The rules' compiled kernels, and each rule's fused sensor-to-motor step
+(``wired_step`` beside its kernel), use numba's ``cache=True``: they are compiled once
+into ``__pycache__`` next to their source (or numba's user cache where that is
+read-only) and every worker loads them from there, so workers do not recompile them.
 
 **Ray backend** (``--backend ray``, ``pip install 'homeokinesis[ray]'``): every run is a
 Ray task of 1 CPU, with the same single-threaded environment (the task's runtime_env).
@@ -190,11 +185,6 @@ THREAD_ENV = {
     "MKL_NUM_THREADS": "1",
     "NUMBA_NUM_THREADS": "1",
 }
-# A worker compiles the fused sensor-to-motor step (controllers.fused: a closure, not
-# cacheable on disk) in about 5 s and then saves ~4 us a step (measured, snake: 64 vs
-# 68 us): worth it only for a worker's share of at least this many steps. Both paths
-# give the same numbers bit for bit (tests/experiment/test_runner.py).
-FUSE_MIN_STEPS = 2_000_000
 _SAFE = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._+-")
 
 
@@ -476,7 +466,6 @@ class Job:
     token: str
     plots: bool
     command: tuple[str, ...]  # the driver's command line, recorded in meta.json
-    fuse: bool = True  # the fused compiled step (see FUSE_MIN_STEPS)
 
 
 # set by a local worker's SIGINT handler between runs: start no new run
@@ -539,7 +528,6 @@ def run_into(job: Job, run_dir: Path) -> dict[str, Any]:
         with contextlib.redirect_stdout(output), contextlib.redirect_stderr(output):
             try:
                 sim = rundir.create(job.cfg, run_dir)
-                sim.fuse = job.fuse
                 if not _STOP.is_set():  # Ctrl-C came while it was built
                     sim.run(job.cfg.steps)
                 if sim.interrupted or _STOP.is_set():
@@ -1114,11 +1102,10 @@ def run_sweep(
     else:
         runner = _Pool(min(workers or default_workers(), len(todo)))
     command = tuple(sys.argv)
-    fuse = sum(points[i].cfg.steps for i in todo) / runner.capacity >= FUSE_MIN_STEPS
 
     def job(i: int) -> Job:
         shared = True if backend == "local" else shared_fs
-        return Job(points[i].cfg, points[i].name, str(out), shared, token, plots, command, fuse)
+        return Job(points[i].cfg, points[i].name, str(out), shared, token, plots, command)
 
     def save() -> None:
         write_table(out, [*(r for r in rows if r is not None), *others], keys)

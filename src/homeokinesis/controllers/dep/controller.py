@@ -296,6 +296,7 @@ class DEP(KernelController):
     rule = "dep"
     config_class = DEPConfig
     step_one = K.step_one
+    wired_step = K.wired_step
     fixed_settings = frozenset(
         {"variant", "buffer_size", "init_feedback_strength", "init_model", "model"}
     )

@@ -699,3 +699,22 @@ def step_one(buf, ist, par, x, y_out, learn) -> int:
     Inlined into compiled callers (``fused_step``, ``batch_step``): the arrays are
     borrowed there, so that no reference is counted per call."""
     return _step(_borrow(buf), _borrow(ist), _borrow(par), _borrow(x), _borrow(y_out), learn)
+
+
+@nb.njit(**JIT)
+def wired_step(src, divisor, noise, x, x_noisy, buf, ist, par, y, dst, gain, learn) -> int:
+    """The fused step of this rule (controllers/fused.py): x = src / divisor, x_noisy =
+    x + noise, one step_one into y, dst = y * gain (not on a rejected input).
+
+    Defined here, beside step_one, and not built by fused.fused_step: numba caches only
+    module-level functions, and a cached copy in this file is invalidated with the
+    kernel it inlines (a closure recompiled in every process, 5-8 s at start-up).
+    """
+    for i in range(x.shape[0]):
+        x[i] = src[i] / divisor
+        x_noisy[i] = x[i] + noise[i]
+    status = step_one(buf, ist, par, x_noisy, y, learn)
+    if status != NONFINITE_INPUT:  # OK, or a skipped input with the motors held
+        for k in range(y.shape[0]):
+            dst[k] = y[k] * gain
+    return status

@@ -157,6 +157,7 @@ class Sox(KernelController):
     rule = "sox"
     config_class = SoxConfig
     step_one = K.step_one
+    wired_step = K.wired_step
     param_blocks: ClassVar[dict[str, Any]] = {
         "C": lambda n, m: (m, n),
         "h": lambda n, m: (m,),
