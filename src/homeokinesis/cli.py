@@ -382,7 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     """
     from homeokinesis.experiment import interrupts
 
-    interrupts.install()  # SIGTERM outside a run's loop: a message and 143, not silence
+    previous = interrupts.install()  # SIGTERM outside a run's loop: a message and 143
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -406,6 +406,8 @@ def main(argv: list[str] | None = None) -> int:
         reason = exc.strerror or str(exc)
         print(f"homeokinesis: error: cannot access{where}: {reason}", file=sys.stderr)
         return 2
+    finally:
+        interrupts.uninstall(previous)
 
 
 def _one_line(exc: BaseException) -> str:

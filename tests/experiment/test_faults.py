@@ -24,7 +24,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from homeokinesis.analysis.logs import read_meta, read_stream
+from homeokinesis.analysis.logs import has_stream, read_meta, read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment import manifest, rundir, runner
@@ -227,6 +227,8 @@ def test_a_truncated_chunk_is_named_with_its_steps(tmp_path, reference):
         match=r"params-0000000600.parquet \(steps 600-899\) is truncated: 100 bytes",
     ):
         read_stream(out, "params")
+    with pytest.raises(HomeokinesisError, match="is truncated"):
+        has_stream(out, "params")  # damaged is not absent: plot must not leave it out
     (out / "manifest.json").unlink()  # a run without a manifest: pyarrow's error, named
     with pytest.raises(
         HomeokinesisError, match=r"chunk .*params-0000000600.parquet cannot be read, it is damaged"
@@ -279,6 +281,18 @@ def test_a_damaged_meta_json_is_named(tmp_path, reference):
     (out / "meta.json").write_text("{not json")
     with pytest.raises(HomeokinesisError, match=r"meta.json is damaged: not valid JSON"):
         read_meta(out)
+
+
+def test_a_run_written_before_manifests_resumes_and_gets_one(tmp_path, reference):
+    part = finished(small(steps=600), tmp_path / "old")
+    (part / "manifest.json").unlink()
+    (part / "run.lock").unlink()
+    sim = rundir.resume(part, steps=1200)
+    assert sim.step == 600
+    sim.run(1200)
+    assert_same_logs(reference, part)
+    listed = manifest.load(part)
+    assert len(manifest.chunks(listed, "signals")) == 4 and 1200 in manifest.checkpoints(listed)
 
 
 # ---- resume trusts nothing -----------------------------------------------------------------
@@ -495,10 +509,8 @@ def test_a_signal_while_plotting_is_a_message_and_its_exit_status(
     out = tmp_path / "plotted"
     shutil.copytree(reference, out)
     monkeypatch.setattr(plots, "make_plots", lambda d: os.kill(os.getpid(), signal.SIGTERM))
-    try:
-        assert main(["plot", str(out)]) == 143
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    assert main(["plot", str(out)]) == 143
+    assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # main put it back
     assert "Traceback" not in capsys.readouterr().err
     sim = rundir.create(small(steps=300), tmp_path / "r")
     sim.run(300, final=False)

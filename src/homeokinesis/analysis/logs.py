@@ -151,10 +151,18 @@ def stream_columns(run_dir: str | Path, stream: str) -> list[str]:
 
 
 def has_stream(run_dir: str | Path, stream: str) -> bool:
-    """Whether the run directory holds at least one chunk of ``stream``."""
+    """Whether the run directory holds (or its manifest lists) a chunk of ``stream``.
+
+    Raises:
+        HomeokinesisError: a listed chunk is missing or damaged (not a stream that is
+            absent: the caller would silently leave it out).
+    """
     try:
         chunk_files(run_dir, stream)
     except HomeokinesisError:
+        run_dir = Path(run_dir)
+        if run_dir.is_dir() and manifest.chunks(_manifest(run_dir) or {}, stream):
+            raise
         return False
     return True
 

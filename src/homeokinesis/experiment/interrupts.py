@@ -43,7 +43,15 @@ def _raise_terminated(signum: int, frame: Any) -> None:
     raise Interrupted(signum)
 
 
-def install() -> None:
-    """Make SIGTERM raise :class:`Interrupted` (in the main thread; no-op elsewhere)."""
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _raise_terminated)
+def install() -> Any:
+    """Make SIGTERM raise :class:`Interrupted` (in the main thread; no-op elsewhere);
+    return the handler it replaces (for :func:`uninstall`), or None."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, _raise_terminated)
+
+
+def uninstall(previous: Any) -> None:
+    """Put back the SIGTERM handler :func:`install` replaced."""
+    if previous is not None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, previous)

@@ -118,7 +118,8 @@ class RunLock:
         self._lock(fd, fresh=False)
 
     def _lock(self, fd: int, *, fresh: bool) -> None:
-        deadline = time.monotonic() + (1.0 if fresh else 0.0)
+        # a moment's patience: `homeokinesis set` probes the lock by taking it briefly
+        deadline = time.monotonic() + (1.0 if fresh else 0.2)
         while True:
             try:
                 fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

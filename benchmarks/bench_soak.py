@@ -1,0 +1,212 @@
+"""Soak: long runs of every robot and rule, and the cost of a checkpoint per chunk.
+
+Run: .venv/bin/python benchmarks/bench_soak.py [--steps 1000000] [--scenario S ...]
+     [--rule R ...] [--workers 2] [--out DIR]
+     .venv/bin/python benchmarks/bench_soak.py --checkpoint-cost [--repeats 5]
+
+Soak: each (scenario, rule) is one full run directory (``rundir.create``, default
+settings: chunk_steps 10 000, checkpoints at every chunk boundary), stepped one chunk at
+a time. Per chunk it records the steps per second, the process's resident memory and
+the run directory's size; at the end it reads every chunk back and counts non-finite
+values (a stats column's NaN before the rule's first learning step is documented and
+not counted), and asks MuJoCo for its warning counters. It passes when nothing is
+non-finite, MuJoCo warned of nothing, the memory after warm-up (the first 10 % of the
+run) grows by less than 5 %, the steps per second of the last 10 % are within 10 % of
+those just after warm-up, and the checkpoints kept are as many as the rotation allows.
+
+Checkpoint cost: the default snake, chunks of 10 000 steps, with and without the
+checkpoint at each chunk boundary (interleaved repeats on one warm simulation): the
+time the loop's thread spends writing it, the commit on the background thread, and the
+loop's time per chunk either way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from homeokinesis.controllers import RULES
+from homeokinesis.experiment import rundir, runner
+from homeokinesis.experiment.config import build_config
+
+SCENARIOS = ("snake", "snake-cage", "stamper")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1_000_000, help="control steps per run")
+    parser.add_argument("--scenario", action="append", choices=SCENARIOS, help="default: all")
+    parser.add_argument("--rule", action="append", choices=list(RULES), help="default: all")
+    parser.add_argument("--workers", type=int, default=2, help="runs in parallel")
+    parser.add_argument("--out", help="keep the run directories here (default: a temp dir)")
+    parser.add_argument("--checkpoint-cost", action="store_true", help="measure that instead")
+    parser.add_argument("--repeats", type=int, default=5, help="(checkpoint cost) repeats")
+    args = parser.parse_args()
+    if args.checkpoint_cost:
+        checkpoint_cost(args.repeats)
+        return
+    jobs = [(s, r) for s in args.scenario or SCENARIOS for r in args.rule or list(RULES)]
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(args.out or tmp)
+        work = [(s, r, args.steps, str(root / f"{s}-{r}")) for s, r in jobs]
+        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+            results = list(pool.map(_soak_job, work))
+    print(
+        "| scenario | rule | steps/s (median, min-max) | late/early rate | RSS after "
+        "warm-up -> end | growth | non-finite | MuJoCo warnings | checkpoints kept | "
+        "run dir | pass |"
+    )
+    print("|---" * 11 + "|")
+    for r in results:
+        print(
+            f"| {r['scenario']} | {r['rule']} | {r['rate_median']:,.0f} ({r['rate_min']:,.0f}-"
+            f"{r['rate_max']:,.0f}) | {r['rate_late_over_early']:.3f} | {r['rss_warm_mb']:.0f}"
+            f" -> {r['rss_end_mb']:.0f} MB | {r['rss_growth']:+.1%} | {r['nonfinite']} | "
+            f"{r['warnings'] or 'none'} | {r['checkpoints']} ({r['checkpoint_mb']:.1f} MB) | "
+            f"{r['dir_mb']:.0f} MB | {'yes' if r['passed'] else 'NO'} |"
+        )
+    if args.out:
+        (Path(args.out) / "soak.json").write_text(json.dumps(results, indent=1))
+
+
+def _rss_bytes() -> int:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def _du(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+
+
+def _soak_job(job: tuple[str, str, int, str]) -> dict:
+    scenario, rule, steps, out = job
+    cfg = build_config(scenario, settings=[("controller.rule", rule)], steps=steps)
+    sim = rundir.create(cfg, Path(out))
+    chunk = cfg.chunk_steps
+    rates, rss, disk = [], [], []
+    while sim.step < steps:
+        start, until = sim.step, min(sim.step + chunk, steps)
+        t0 = time.perf_counter()
+        sim.run(until, final=until >= steps)
+        rates.append((until - start) / (time.perf_counter() - t0))
+        rss.append(_rss_bytes())
+        disk.append(_du(Path(out)))
+    warnings = sim.mujoco_warnings()
+    nonfinite = _count_nonfinite(Path(out), sim)
+    n = len(rates)
+    warm = max(1, n // 10)
+    early = float(np.median(rates[warm : 2 * warm]))
+    late = float(np.median(rates[-warm:]))
+    ckpts = sorted((Path(out) / "checkpoints").glob("step-*"))
+    allowed = runner.KEEP_CHECKPOINTS + len(range(0, steps + 1, cfg.checkpoint_every))
+    growth = rss[-1] / rss[warm - 1] - 1
+    result = {
+        "scenario": scenario,
+        "rule": rule,
+        "steps": steps,
+        "rate_median": float(np.median(rates[warm:])),
+        "rate_min": float(np.min(rates[warm:])),
+        "rate_max": float(np.max(rates[warm:])),
+        "rate_late_over_early": late / early,
+        "rss_warm_mb": rss[warm - 1] / 1e6,
+        "rss_end_mb": rss[-1] / 1e6,
+        "rss_growth": growth,
+        "nonfinite": nonfinite,
+        "warnings": warnings,
+        "checkpoints": len(ckpts),
+        "checkpoint_mb": sum(_du(c) for c in ckpts) / 1e6,
+        "dir_mb": disk[-1] / 1e6,
+    }
+    result["passed"] = (
+        nonfinite == 0
+        and not warnings
+        and growth < 0.05
+        and abs(late / early - 1) < 0.10
+        and len(ckpts) <= allowed
+    )
+    return result
+
+
+def _count_nonfinite(run_dir: Path, sim: runner.Simulation) -> int:
+    """Non-finite values in every chunk, but a stats column's NaN before its first number."""
+    stats = {f"{a.prefix}/{s}" for a in sim.agents for s in a.controller.stats_names()}
+    started: set[str] = set()
+    count = 0
+    for stream in ("signals", "params"):
+        for path in sorted((run_dir / "timeseries").glob(f"{stream}-*.parquet")):
+            table = pq.read_table(path)
+            for name in table.column_names:
+                values = table.column(name).to_numpy()
+                if values.dtype.kind != "f":
+                    continue
+                bad = ~np.isfinite(values)
+                if name in stats and name not in started:
+                    finite = np.flatnonzero(~bad)
+                    if not len(finite):
+                        continue
+                    started.add(name)
+                    bad[: finite[0]] = False  # documented: NaN before the first learning step
+                count += int(bad.sum())
+    return count
+
+
+def checkpoint_cost(repeats: int) -> None:
+    """The checkpoint at a chunk boundary: time on the loop's thread and per chunk."""
+    base = build_config("snake")
+    chunk = base.chunk_steps
+    cfg = dataclasses.replace(base, steps=chunk * (2 * repeats + 2))
+    with tempfile.TemporaryDirectory() as tmp:
+        sim = rundir.create(cfg, Path(tmp) / "r")
+        sim.run(chunk, final=False)  # warm-up
+        real = runner.Simulation._checkpoint
+        loop_spent: list[float] = []
+        commits: list[float] = []
+        real_commit = runner.Simulation._commit_checkpoint
+
+        def timed(self, *, wait):
+            t0 = time.perf_counter()
+            out = real(self, wait=wait)
+            loop_spent.append(time.perf_counter() - t0)
+            return out
+
+        def timed_commit(self, tmp, final, step):
+            t0 = time.perf_counter()
+            real_commit(self, tmp, final, step)
+            commits.append(time.perf_counter() - t0)
+
+        with_ckpt, without = [], []
+        runner.Simulation._commit_checkpoint = timed_commit
+        try:
+            for _ in range(repeats):
+                for on, times in ((True, with_ckpt), (False, without)):
+                    runner.Simulation._checkpoint = timed if on else lambda self, *, wait: None
+                    t0 = time.perf_counter()
+                    sim.run(sim.step + chunk, final=False)
+                    times.append(time.perf_counter() - t0)
+                    sim.wait_for_logs()
+        finally:
+            runner.Simulation._checkpoint = real
+            runner.Simulation._commit_checkpoint = real_commit
+        ckpt = runner.latest_checkpoint(sim.run_dir)
+        size = sum(f.stat().st_size for f in ckpt.iterdir())
+    a, b = float(np.median(with_ckpt)), float(np.median(without))
+    print(f"snake, chunks of {chunk} steps, {repeats} interleaved repeats (medians):")
+    print(f"  chunk with its checkpoint   : {a * 1e3:8.1f} ms ({chunk / a:,.0f} steps/s)")
+    print(f"  chunk without               : {b * 1e3:8.1f} ms ({chunk / b:,.0f} steps/s)")
+    print(f"  difference                  : {(a - b) * 1e3:8.1f} ms ({(a - b) / b:+.1%})")
+    print(f"  on the loop's thread        : {np.median(loop_spent) * 1e3:8.2f} ms per checkpoint")
+    print(f"  commit (background thread)  : {np.median(commits) * 1e3:8.2f} ms (fsync, SHA-256)")
+    print(f"  size                        : {size / 1e6:8.2f} MB per checkpoint")
+
+
+if __name__ == "__main__":
+    main()
