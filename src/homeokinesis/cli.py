@@ -56,15 +56,31 @@ def _cmd_run(args: argparse.Namespace) -> int:
             "--view needs a display (DISPLAY or WAYLAND_DISPLAY is not set); run without "
             "--view and render the run afterwards with `homeokinesis video DIR`"
         )
+    display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    if args.live == "spawn" and not display:  # before the run directory is made
+        raise HomeokinesisError(
+            "--live opens the Rerun viewer, which needs a display (DISPLAY or "
+            "WAYLAND_DISPLAY is not set); use `--live serve` to watch from a browser or "
+            "another machine, or `--live FILE.rrd` to write a recording"
+        )
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"{cfg.scenario}-seed{cfg.seed}-{stamp}"
     sim = rundir.create(cfg, out)
     print(f"run directory: {out}", file=sys.stderr)
-    if args.view:
-        _run_with_viewer(sim, cfg.steps)
-        rundir.finish(out)
-    else:
-        rundir.execute(sim, cfg.steps, progress=not args.quiet)
+    stream = None
+    if args.live:
+        from homeokinesis.experiment.live import attach_live  # only here: rerun is optional
+
+        stream = attach_live(sim, args.live)
+    try:
+        if args.view:
+            _run_with_viewer(sim, cfg.steps)
+            rundir.finish(out)
+        else:
+            rundir.execute(sim, cfg.steps, progress=not args.quiet)
+    finally:
+        if stream is not None:
+            stream.close()
     _summary(out)
     if args.video and not sim.interrupted:
         from homeokinesis.analysis.report import write_report
@@ -73,6 +89,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         options = {"overlay": True} if args.overlay else {}
         print(f"video: {render_run_video(out, **options)}", file=sys.stderr)
         write_report(out)  # again, now with the video
+    if stream is not None:
+        stream.hold()  # --live serve: keep serving until Ctrl-C; otherwise nothing
     return 128 + sim.stop_signal if sim.interrupted and sim.stop_signal else 0
 
 
@@ -152,6 +170,15 @@ def _cmd_set(args: argparse.Namespace) -> int:
     [(key, value)] = _settings([args.setting])
     step = control.request(Path(args.dir), key, value, agent=args.agent or "")
     print(f"{key} = {value} applied at step {step}, recorded in {Path(args.dir) / 'config.toml'}")
+    return 0
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from homeokinesis.experiment.live import view_run
+
+    out = view_run(Path(args.dir), args.to)
+    if out is not None:
+        print(out)
     return 0
 
 
@@ -313,6 +340,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--overlay", action="store_true", help="with --video: step, time and sensor traces"
     )
     r.add_argument("--view", action="store_true", help="show the run live in MuJoCo's viewer")
+    r.add_argument(
+        "--live",
+        nargs="?",
+        const="spawn",
+        metavar="serve|FILE.rrd",
+        help="stream the run to the Rerun viewer: a window (default), `serve` for a browser "
+        "or a remote viewer, or a recording FILE.rrd (pip install 'homeokinesis[live]')",
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 
@@ -333,6 +368,13 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("setting", metavar="KEY=VALUE", help="e.g. controller.eps_c=0.05")
     st.add_argument("--agent", help="only this agent (default: every agent)")
     st.set_defaults(func=_cmd_set)
+
+    vw = sub.add_parser("view", help="replay a run directory into Rerun (default: DIR/run.rrd)")
+    vw.add_argument("dir")
+    vw.add_argument(
+        "--to", metavar="spawn|serve|FILE.rrd", help="a viewer window, a server, or a file"
+    )
+    vw.set_defaults(func=_cmd_view)
 
     rp = sub.add_parser("report", help="(re)write report.html of a run or a sweep folder")
     rp.add_argument("dir")

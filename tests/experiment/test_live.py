@@ -303,3 +303,24 @@ def test_every_geom_type_becomes_a_posed_shape(tmp_path):
         half = model.geom_size[g, 1] * data.geom_xmat[g].reshape(3, 3)[:, 2]
         np.testing.assert_allclose(ends[0], data.geom_xpos[g] - half, atol=1e-5)
         np.testing.assert_allclose(ends[1], data.geom_xpos[g] + half, atol=1e-5)
+
+
+def test_the_cli_streams_a_run_to_a_recording_and_replays_a_run_directory(tmp_path):
+    from homeokinesis.cli import main
+
+    out, rrd = tmp_path / "run", tmp_path / "live.rrd"
+    argv = ["run", "snake", "--steps", "1500", "--out", str(out), "--quiet", "--live", str(rrd)]
+    assert main(argv) == 0
+    assert rrd.is_file() and rrd.stat().st_size > 0
+    assert main(["view", str(out)]) == 0
+    assert (out / "run.rrd").is_file()
+
+
+def test_live_without_a_display_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    from homeokinesis.cli import main
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "r"
+    assert main(["run", "snake", "--steps", "10", "--out", str(out), "--live"]) == 2
+    assert not out.exists()
