@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from homeokinesis.analysis import metrics as M
+from homeokinesis.analysis.logs import read_stream
 from homeokinesis.analysis.metrics import (
     compute_metrics,
     convex_hull,
@@ -209,7 +210,88 @@ def test_the_onset_of_an_angle_sensing_snake_uses_its_joint_speed(tmp_path):
     sim = rundir.create(cfg, tmp_path / "r")
     sim.run(cfg.steps)
     m = compute_metrics(tmp_path / "r")
-    sig = M.read_stream(tmp_path / "r", "signals")
+    sig = read_stream(tmp_path / "r", "signals")
     x = np.column_stack([sig[f"snake0/x{i}"] for i in range(5)])
     scale = cfg.body.joint_range / (cfg.control_interval * cfg.body.max_speed)
     assert m["motion_onset_step"] == motion_onset_step(sig["step"], M.joint_speed(x, scale))
+
+
+def _monotone_chain(points: np.ndarray) -> np.ndarray:
+    """Andrew's monotone chain on every finite point, without any filter: the reference."""
+    p = np.unique(points[np.isfinite(points).all(axis=1)], axis=0)
+    if len(p) < 3:
+        return p
+
+    def half(seq):
+        chain: list = []
+        for q in seq:
+            while len(chain) >= 2:
+                (ox, oy), (ax, ay) = chain[-2], chain[-1]
+                if (ax - ox) * (q[1] - oy) - (ay - oy) * (q[0] - ox) > 0:
+                    break
+                chain.pop()
+            chain.append(tuple(q))
+        return chain
+
+    lower, upper = half(p.tolist()), half(p.tolist()[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def test_the_hull_filter_keeps_every_vertex():
+    rng = np.random.default_rng(7)
+    clouds = [
+        np.cumsum(rng.normal(size=(30_000, 2)), axis=0),  # a track
+        rng.integers(-6, 6, size=(5_000, 2)).astype(float),  # a grid: collinear and repeated
+        rng.normal(size=(3_000, 2)) * [100.0, 0.01],  # long and thin
+        np.column_stack((np.arange(100.0), 2 * np.arange(100.0))),  # a segment
+        np.ones((50, 2)),  # one point
+    ]
+    for pts in clouds:
+        np.testing.assert_array_equal(convex_hull(pts), _monotone_chain(pts))
+    assert len(convex_hull(np.ones((50, 2)))) == 1 and hull_area(np.ones((50, 2))) == 0.0
+
+
+def test_read_columns_is_read_stream_from_memory(snake_run):
+    from homeokinesis.analysis import cache
+    from homeokinesis.errors import HomeokinesisError
+
+    cache.clear()
+    part = cache.read_columns(snake_run, "signals", ["snake0/x1", "step", "snake0/x1"])
+    assert list(part) == ["step", "snake0/x1"]
+    full = cache.read_columns(snake_run, "signals")
+    ref = read_stream(snake_run, "signals")
+    assert list(full) == list(ref)  # the file's order
+    for name, values in ref.items():
+        np.testing.assert_array_equal(full[name], values)
+    assert np.array_equal(part["snake0/x1"], full["snake0/x1"])
+    again = cache.read_columns(snake_run, "signals", ["snake0/y0"])
+    assert again["snake0/y0"] is full["snake0/y0"]  # read once, shared
+    assert not full["snake0/x1"].flags.writeable  # so no caller changes another's data
+    with pytest.raises(HomeokinesisError, match="no column"):
+        cache.read_columns(snake_run, "signals", ["snake0/nope"])
+
+
+def test_metrics_are_the_same_from_the_cache_and_follow_a_changed_chunk(snake_run):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from homeokinesis.analysis import cache
+
+    cache.clear()
+    first = compute_metrics(snake_run)
+    assert compute_metrics(snake_run) == first  # from memory
+    cache.clear()
+    assert compute_metrics(snake_run) == first  # from disk again
+    assert first["sit_up_count"] == 4
+
+    # rewrite the first chunk in place (same name): the altitudes lie flat in it, so only
+    # the two sit-ups of the second chunk are left
+    path = snake_run / "timeseries" / "signals-0000000000.parquet"
+    table = pq.read_table(path)
+    i = table.schema.get_field_index("snake0/altitude_max")
+    flat = pa.array(np.full(table.num_rows, 0.1))
+    pq.write_table(table.set_column(i, "snake0/altitude_max", flat), path)
+    changed = compute_metrics(snake_run)
+    assert changed["sit_up_count"] == 2
+    cache.clear()
+    assert compute_metrics(snake_run) == changed

@@ -58,3 +58,20 @@ def test_envelope_keeps_the_range_of_a_flipping_signal():
     assert vv.min() == -1.0 and vv.max() == 1.0 and np.all(np.diff(tt) >= 0)
     short = v[:10]
     assert _envelope(t[:10], short)[1] is short
+
+
+def test_a_long_series_is_drawn_as_its_band_with_a_line_in_the_legend():
+    import numpy as np
+    from matplotlib.lines import Line2D
+
+    from homeokinesis.analysis.plots import ENVELOPE_POINTS, _new, _series
+
+    fig = _new(1, 1, (4, 3))
+    (ax,) = fig.axes
+    t = np.arange(10 * ENVELOPE_POINTS)
+    handle = _series(ax, t, np.where(t % 2 == 0, 1.0, -1.0), "C3", label="y₀")
+    assert isinstance(handle, Line2D) and handle.get_label() == "y₀" and not ax.lines
+    [band] = ax.collections
+    assert band.get_datalim(ax.transData).intervaly.tolist() == [-1.0, 1.0]
+    short = _series(ax, t[:10], np.zeros(10), "C0", label="x₀")
+    assert list(ax.lines) == [short]

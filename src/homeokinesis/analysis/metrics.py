@@ -24,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
+from homeokinesis.analysis.cache import read_columns
 from homeokinesis.analysis.logs import (
     agent_matrix,
     agent_vectors,
     has_stream,
     read_meta,
-    read_stream,
     stream_columns,
 )
 from homeokinesis.errors import ConfigError, HomeokinesisError
@@ -161,24 +161,30 @@ def episodes(
     return [(int(a), int(b)) for a, b in zip(starts[keep], ends[keep])]
 
 
+#: Directions of the extreme points whose polygon filters a hull's points (see convex_hull).
+HULL_DIRECTIONS = 64
+
+
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Convex hull vertices, counter-clockwise (Andrew's monotone chain), (K, 2).
 
     Non-finite points are dropped; collinear points on an edge are not vertices. Points
-    strictly inside the polygon of the extreme points are discarded first
-    (Akl-Toussaint), which leaves few points for the Python loop on a long track.
+    strictly inside the polygon of the extreme points in 8, then in HULL_DIRECTIONS
+    directions are discarded first (Akl-Toussaint), which leaves few points for the
+    Python loop on a long track.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     p = p[np.isfinite(p).all(axis=1)]
-    if len(p) > 16:
-        p = p[~_inside_extremes(p)]
+    for k in (8, HULL_DIRECTIONS):
+        if len(p) > 2 * k:
+            p = p[~_inside_extremes(p, k)]
     p = np.unique(p, axis=0)  # sorted by x, then y
     if len(p) < 3:
         return p
-    pts = [(float(a), float(b)) for a, b in p]
+    pts = p.tolist()
 
     def half(seq):
-        chain: list[tuple[float, float]] = []
+        chain: list[list[float]] = []
         for q in seq:
             while len(chain) >= 2:
                 (ox, oy), (ax, ay) = chain[-2], chain[-1]
@@ -192,25 +198,21 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def _inside_extremes(p: np.ndarray) -> np.ndarray:
-    """Mask of points strictly inside the octagon of extreme points (all hull vertices)."""
-    s, d = p[:, 0] + p[:, 1], p[:, 0] - p[:, 1]
-    order = [
-        np.argmin(p[:, 0]),
-        np.argmin(s),
-        np.argmin(p[:, 1]),
-        np.argmax(d),
-        np.argmax(p[:, 0]),
-        np.argmax(s),
-        np.argmax(p[:, 1]),
-        np.argmin(d),
-    ]
-    poly = p[order]  # counter-clockwise, possibly with repeated vertices
-    inside = np.ones(len(p), dtype=bool)
+def _inside_extremes(p: np.ndarray, k: int) -> np.ndarray:
+    """Mask of the points strictly inside the polygon of the points extreme in ``k``
+    directions evenly spread over the circle. Those extreme points belong to the set, so
+    the polygon lies in the hull and no point strictly inside it is a hull vertex."""
+    angle = np.arange(k) * (2 * np.pi / k)
+    x, y = p[:, 0], p[:, 1]
+    order = [int(np.argmax(x * c + y * s)) for c, s in zip(np.cos(angle), np.sin(angle))]
+    order = [i for j, i in enumerate(order) if i != order[j - 1]] or order[:1]
+    inside = np.zeros(len(p), dtype=bool)
+    if len(set(order)) < 3:
+        return inside  # a point or a segment: nothing is strictly inside
+    inside[:] = True
+    poly = p[order]  # counter-clockwise
     for a, b in zip(poly, np.roll(poly, -1, axis=0)):
-        if np.array_equal(a, b):
-            continue
-        cross = (b[0] - a[0]) * (p[:, 1] - a[1]) - (b[1] - a[1]) * (p[:, 0] - a[0])
+        cross = (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
         inside &= cross > 0
     return inside
 
@@ -350,8 +352,8 @@ def compute_metrics(run_dir: str | Path) -> dict:
         entry = _entry(a)
         if entry is not None and entry.metric_columns is not None:
             wanted += [c for c in entry.resolve("metric_columns")(a, names) if c in names]
-    sig = read_stream(run_dir, "signals", list(dict.fromkeys(wanted)))
-    par = read_stream(run_dir, "params") if has_stream(run_dir, "params") else None
+    sig = read_columns(run_dir, "signals", list(dict.fromkeys(wanted)))
+    par = read_columns(run_dir, "params") if has_stream(run_dir, "params") else None
     steps = sig["step"]
 
     out: dict = {

@@ -14,13 +14,14 @@ import matplotlib as mpl
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
+from homeokinesis.analysis.cache import read_columns
 from homeokinesis.analysis.logs import (
     agent_matrix,
     agent_vectors,
     has_stream,
     read_meta,
-    read_stream,
     stream_columns,
 )
 from homeokinesis.analysis.metrics import (
@@ -49,6 +50,8 @@ MAX_POINTS = 20_000
 #: column of a 10-inch axis at DPI, which looks the same as every point and draws 5x faster.
 ENVELOPE_POINTS = 4_000
 DPI = 100
+#: zlib level of the PNG files (1 fastest, 9 smallest).
+PNG_COMPRESSION = 1
 #: Agg draws long, dense paths in pieces of this many segments: one long zigzag path (a
 #: motor flipping sign every step) is several times slower to rasterise in one piece.
 AGG_CHUNKSIZE = 1_000
@@ -85,7 +88,7 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     wanted = [f"{p}/x{i}" for i in range(ns)] + [f"{p}/y{i}" for i in range(nm)]
     wanted += [c for c in alt if c in names]
     wanted += [f"{q}/center_{c}" for q in track_agents for c in "xy"]
-    sig = read_stream(run_dir, "signals", wanted)
+    sig = read_columns(run_dir, "signals", wanted)
     steps = sig["step"]
     x, y = agent_vectors(sig, p, "x", ns), agent_vectors(sig, p, "y", nm)
     snake = all(c in sig for c in alt)
@@ -93,11 +96,10 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     onset = motion_onset_step(steps, speed, log_every) if snake else None
 
     written = [_sensors_motors(out_dir, p, steps, x, y)]
-    if has_stream(run_dir, "params"):
-        written.append(_parameters(out_dir, p, read_stream(run_dir, "params")))
-    pcols = _param_columns(p, ns, nm)
-    if has_stream(run_dir, "params") and set(pcols) <= set(stream_columns(run_dir, "params")):
-        par = read_stream(run_dir, "params", pcols)
+    par = read_columns(run_dir, "params") if has_stream(run_dir, "params") else None
+    if par is not None:
+        written.append(_parameters(out_dir, p, par))
+    if par is not None and set(_param_columns(p, ns, nm)) <= set(par):
         C, A = agent_matrix(par, p, "C", nm, ns), agent_matrix(par, p, "A", ns, nm)
         written.append(_figure6(out_dir, p, par["step"], C, A, onset))
         written.append(_figure7(out_dir, p, par["step"], C, A, meta))
@@ -155,9 +157,29 @@ def _new(nrows: int, ncols: int, size: tuple[float, float], **margins: float) ->
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    """Draw ``fig`` on its Agg canvas and write it as an RGB PNG (what ``fig.savefig``
+    draws, without the alpha channel of an opaque figure, compressed at PNG_COMPRESSION:
+    zlib's level 6 took longer than drawing some figures, for files 5-10% smaller)."""
+    from PIL import Image, PngImagePlugin
+
     with mpl.rc_context({"agg.path.chunksize": AGG_CHUNKSIZE}):
-        fig.savefig(path)
+        fig.canvas.draw()
+    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
+    info = PngImagePlugin.PngInfo()
+    info.add_text("Software", f"Matplotlib version{mpl.__version__}, https://matplotlib.org/")
+    Image.fromarray(rgb).save(
+        path, format="png", compress_level=PNG_COMPRESSION, dpi=(DPI, DPI), pnginfo=info
+    )
     return path
+
+
+_SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
+
+
+def _sub(name: str, *index: int) -> str:
+    """A label with Unicode subscripts, ``_sub("A", 1, 0)`` = A₁,₀: mathtext ($A_{1,0}$)
+    parses each label anew in every process, about 15 ms a label."""
+    return name + ",".join(str(i) for i in index).translate(_SUBSCRIPTS)
 
 
 def _stride(n: int, most: int = MAX_POINTS) -> int:
@@ -178,17 +200,32 @@ def _envelope(t: np.ndarray, v: np.ndarray, most: int = ENVELOPE_POINTS):
     return np.repeat(t[::k], 2), np.column_stack((lo, hi)).ravel()
 
 
+def _series(ax, t: np.ndarray, v: np.ndarray, color: str, *, label: str, lw: float = 0.5):
+    """Draw the series ``v`` over ``t``, both (T,); a long one as the band between the min
+    and the max of each bin of :func:`_envelope`, filled and outlined with a ``lw`` line
+    (it looks like the envelope's zigzag drawn as a line, which Agg strokes 4x slower).
+
+    Returns:
+        Its legend entry: the line drawn, or a line of the band's colour and ``label``.
+    """
+    tt, vv = _envelope(t, v)
+    if vv is v:
+        return ax.plot(t, v, color=color, lw=lw, label=label)[0]
+    ax.fill_between(tt[::2], vv[::2], vv[1::2], color=color, lw=lw)
+    return Line2D([], [], color=color, lw=lw, label=label)
+
+
 def _sensors_motors(out_dir: Path, p: str, steps, x, y) -> Path:
     fig = _new(2, 1, (10, 6), bottom=0.09, top=0.94)
     top, bottom = fig.axes
-    for i in range(x.shape[1]):
-        top.plot(*_envelope(steps, x[:, i]), lw=0.5, label=f"$x_{{{i}}}$")
-    for i in range(y.shape[1]):
-        bottom.plot(*_envelope(steps, y[:, i]), lw=0.5, label=f"$y_{{{i}}}$")
+    for ax, v, name in ((top, x, "x"), (bottom, y, "y")):
+        handles = [
+            _series(ax, steps, v[:, i], f"C{i}", label=_sub(name, i)) for i in range(v.shape[1])
+        ]
+        ncols = min(6, max(1, len(handles)))
+        ax.legend(handles=handles, loc="upper right", fontsize="small", ncols=ncols)
     top.set(title=f"{p}: sensors", ylabel="sensor value (robot units)")
     bottom.set(title=f"{p}: motors", xlabel="control step", ylabel="motor value, in [-1, 1]")
-    for ax in fig.axes:
-        ax.legend(loc="upper right", fontsize="small", ncols=min(6, max(1, len(ax.lines))))
     return _save(fig, out_dir / "sensors_motors.png")
 
 
@@ -200,11 +237,11 @@ def _figure6(out_dir: Path, p: str, ps, C, A, onset) -> Path:
     fig = _new(1, 2, (11, 4))
     left, right = fig.axes
     for i in range(A.shape[1]):
-        left.plot(t, A[rows, i, 0], lw=0.8, label=f"$A_{{{i},0}}$")
+        left.plot(t, A[rows, i, 0], lw=0.8, label=_sub("A", i, 0))
     for j in range(C.shape[2]):
-        right.plot(t, C[rows, 0, j], lw=0.8, label=f"$C_{{0,{j}}}$")
-    left.set(title=f"{p}: world model, column of motor 0", ylabel="$A_{i,0}$ (dimensionless)")
-    right.set(title=f"{p}: controller, row of motor 0", ylabel="$C_{0,j}$ (dimensionless)")
+        right.plot(t, C[rows, 0, j], lw=0.8, label=_sub("C", 0, j))
+    left.set(title=f"{p}: world model, column of motor 0", ylabel="Aᵢ,₀ (dimensionless)")
+    right.set(title=f"{p}: controller, row of motor 0", ylabel="C₀,ⱼ (dimensionless)")
     for ax in fig.axes:
         if onset is not None:
             ax.axvline(onset, color="grey", ls=":", lw=1, label=f"motion onset ({onset})")
@@ -225,11 +262,11 @@ def _figure7(out_dir: Path, p: str, ps, C, A, meta) -> Path:
     for (left, right), i in zip(axes, joints):
         a_row = min(i, A.shape[1] - 1)
         for j in range(A.shape[2]):
-            left.plot(t, A[idx, a_row, j], lw=0.8, label=f"$A_{{{a_row},{j}}}$")
+            left.plot(t, A[idx, a_row, j], lw=0.8, label=_sub("A", a_row, j))
         for j in range(C.shape[2]):
-            right.plot(t, C[idx, i, j], lw=0.8, label=f"$C_{{{i},{j}}}$")
-        left.set(title=f"{p}: world model, row of joint {a_row}", ylabel="$A_{ij}$ (dimensionless)")
-        right.set(title=f"{p}: controller, row of joint {i}", ylabel="$C_{ij}$ (dimensionless)")
+            right.plot(t, C[idx, i, j], lw=0.8, label=_sub("C", i, j))
+        left.set(title=f"{p}: world model, row of joint {a_row}", ylabel="Aᵢⱼ (dimensionless)")
+        right.set(title=f"{p}: controller, row of joint {i}", ylabel="Cᵢⱼ (dimensionless)")
         for ax in (left, right):
             ax.set_xlabel("control step")
             ax.legend(loc="upper right", fontsize="small", ncols=2)

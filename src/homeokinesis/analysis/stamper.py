@@ -192,22 +192,23 @@ def _phase_bounds(steps: np.ndarray, meta: dict) -> list[tuple[int, int]]:
 
 def stamper_plots(out_dir: Path, agent: dict, run_dir: Path, meta: dict) -> list[Path]:
     """Figures 2 and 3 of a run's stamper agent, read from the run's logs."""
-    from homeokinesis.analysis.logs import has_stream, read_stream, stream_columns
+    from homeokinesis.analysis.cache import read_columns
+    from homeokinesis.analysis.logs import has_stream, stream_columns
 
     p = agent["prefix"]
     ns, nm = int(agent["n_sensors"]), int(agent["n_motors"])
-    sig = read_stream(run_dir, "signals", [f"{p}/x{i}" for i in range(ns)])
+    sig = read_columns(run_dir, "signals", [f"{p}/x{i}" for i in range(ns)])
     cols = [f"{p}/C{i}_{j}" for i in range(nm) for j in range(ns)]
     cols += [f"{p}/h{i}" for i in range(nm)]
     par = None
     if has_stream(run_dir, "params") and set(cols) <= set(stream_columns(run_dir, "params")):
-        par = read_stream(run_dir, "params", cols)
+        par = read_columns(run_dir, "params", cols)
     return plot_stamper(out_dir, agent, sig, par, meta)
 
 
 def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: dict) -> list[Path]:
     """Figure 2 (free space, from a low initialisation) and Figure 3 (through the events)."""
-    from homeokinesis.analysis.plots import _envelope, _new, _save
+    from homeokinesis.analysis.plots import _new, _save, _series
 
     p = agent["prefix"]
     ns, nm = int(agent["n_sensors"]), int(agent["n_motors"])
@@ -230,12 +231,15 @@ def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: 
         fig = _new(2, 1, (11, 6.5), left=0.08, right=0.83, top=0.88, bottom=0.08)
         ax_s, ax_p = fig.axes
         t = steps[:stop]
+        handles = []
         for i in range(ns):
-            tt, vv = _envelope(t, x[:stop, i])
-            ax_s.plot(tt, vv, lw=0.6, label=f"IR {'left' if i == 0 else 'right'} (x{i})")
+            side = "left" if i == 0 else "right"
+            handles.append(
+                _series(ax_s, t, x[:stop, i], f"C{i}", lw=0.6, label=f"IR {side} (x{i})")
+            )
         ax_s.set_ylabel("sensor value")
         ax_s.set_title(f"{p}: infrared sensors", pad=14)  # room for the event labels
-        ax_s.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+        ax_s.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
         if C is not None:
             keep = ps <= (t[-1] if len(t) else 0)
             for i in range(nm):
