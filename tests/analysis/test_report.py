@@ -68,7 +68,7 @@ def real_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real snake run of 3000 steps with its metrics, plots and a 2 s video."""
     out = tmp_path_factory.mktemp("report") / "snake"
     _run_cli("run", "snake", "--steps", str(REAL_STEPS), "--out", str(out), "--quiet")
-    _run_cli("video", str(out), "--seconds", "2")
+    _run_cli("video", str(out), "--seconds", "2", "--speed", "1")  # a 2 s video
     assert (out / "video.mp4").is_file()
     return out
 
