@@ -7,12 +7,14 @@ Run: .venv/bin/python benchmarks/bench_soak.py [--steps 1000000] [--scenario S .
 Soak: each (scenario, rule) is one full run directory (``rundir.create``, default
 settings: chunk_steps 10 000, checkpoints at every chunk boundary), stepped one chunk at
 a time. Per chunk it records the steps per second, the process's resident memory and
-the run directory's size; at the end it reads every chunk back and counts non-finite
+the run directory's size (and the loop thread's CPU time, which other processes on the
+machine do not change); at the end it reads every chunk back and counts non-finite
 values (a stats column's NaN before the rule's first learning step is documented and
 not counted), and asks MuJoCo for its warning counters. It passes when nothing is
 non-finite, MuJoCo warned of nothing, the memory after warm-up (the first 10 % of the
-run) grows by less than 5 %, the steps per second of the last 10 % are within 10 % of
-those just after warm-up, and the checkpoints kept are as many as the rotation allows.
+run) grows by less than 5 %, the loop's steps per CPU second of the last 10 % are within
+10 % of those just after warm-up, and the checkpoints kept are as many as the rotation
+allows.
 
 Checkpoint cost: the default snake, chunks of 10 000 steps, with and without the
 checkpoint at each chunk boundary (interleaved repeats on one warm simulation): the
@@ -25,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 import os
 import tempfile
 import time
@@ -58,18 +61,22 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(args.out or tmp)
         work = [(s, r, args.steps, str(root / f"{s}-{r}")) for s, r in jobs]
-        with ProcessPoolExecutor(max_workers=args.workers) as pool:
+        # a fresh process per run, so one run's memory is not counted in the next one's
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(args.workers, mp_context=spawn, max_tasks_per_child=1) as pool:
             results = list(pool.map(_soak_job, work))
     print(
-        "| scenario | rule | steps/s (median, min-max) | late/early rate | RSS after "
+        "| scenario | rule | steps/s wall (median, min-max) | loop CPU steps/s | late/early "
+        "CPU rate | RSS after "
         "warm-up -> end | growth | non-finite | MuJoCo warnings | checkpoints kept | "
         "run dir | pass |"
     )
-    print("|---" * 11 + "|")
+    print("|---" * 12 + "|")
     for r in results:
         print(
             f"| {r['scenario']} | {r['rule']} | {r['rate_median']:,.0f} ({r['rate_min']:,.0f}-"
-            f"{r['rate_max']:,.0f}) | {r['rate_late_over_early']:.3f} | {r['rss_warm_mb']:.0f}"
+            f"{r['rate_max']:,.0f}) | {r['cpu_rate_median']:,.0f} | "
+            f"{r['rate_late_over_early']:.3f} | {r['rss_warm_mb']:.0f}"
             f" -> {r['rss_end_mb']:.0f} MB | {r['rss_growth']:+.1%} | {r['nonfinite']} | "
             f"{r['warnings'] or 'none'} | {r['checkpoints']} ({r['checkpoint_mb']:.1f} MB) | "
             f"{r['dir_mb']:.0f} MB | {'yes' if r['passed'] else 'NO'} |"
@@ -92,20 +99,23 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
     cfg = build_config(scenario, settings=[("controller.rule", rule)], steps=steps)
     sim = rundir.create(cfg, Path(out))
     chunk = cfg.chunk_steps
-    rates, rss, disk = [], [], []
+    rates, cpu_rates, rss, disk = [], [], [], []
     while sim.step < steps:
         start, until = sim.step, min(sim.step + chunk, steps)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         sim.run(until, final=until >= steps)
         rates.append((until - start) / (time.perf_counter() - t0))
+        cpu_rates.append((until - start) / (time.thread_time() - c0))
         rss.append(_rss_bytes())
         disk.append(_du(Path(out)))
     warnings = sim.mujoco_warnings()
     nonfinite = _count_nonfinite(Path(out), sim)
     n = len(rates)
     warm = max(1, n // 10)
-    early = float(np.median(rates[warm : 2 * warm]))
-    late = float(np.median(rates[-warm:]))
+    # steadiness from the loop thread's CPU time: other processes on the machine change
+    # the wall-clock rate, not the work per step
+    early = float(np.median(cpu_rates[warm : 2 * warm]))
+    late = float(np.median(cpu_rates[-warm:]))
     ckpts = sorted((Path(out) / "checkpoints").glob("step-*"))
     allowed = runner.KEEP_CHECKPOINTS + len(range(0, steps + 1, cfg.checkpoint_every))
     growth = rss[-1] / rss[warm - 1] - 1
@@ -116,7 +126,9 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
         "rate_median": float(np.median(rates[warm:])),
         "rate_min": float(np.min(rates[warm:])),
         "rate_max": float(np.max(rates[warm:])),
+        "cpu_rate_median": float(np.median(cpu_rates[warm:])),
         "rate_late_over_early": late / early,
+        "series": {"rate": rates, "cpu_rate": cpu_rates, "rss": rss, "disk": disk},
         "rss_warm_mb": rss[warm - 1] / 1e6,
         "rss_end_mb": rss[-1] / 1e6,
         "rss_growth": growth,
@@ -172,10 +184,13 @@ def checkpoint_cost(repeats: int) -> None:
         commits: list[float] = []
         real_commit = runner.Simulation._commit_checkpoint
 
+        loop_cpu: list[float] = []
+
         def timed(self, *, wait):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             out = real(self, wait=wait)
             loop_spent.append(time.perf_counter() - t0)
+            loop_cpu.append(time.thread_time() - c0)
             return out
 
         def timed_commit(self, tmp, final, step):
@@ -183,15 +198,16 @@ def checkpoint_cost(repeats: int) -> None:
             real_commit(self, tmp, final, step)
             commits.append(time.perf_counter() - t0)
 
-        with_ckpt, without = [], []
+        with_ckpt, without, cpu_with, cpu_without = [], [], [], []
         runner.Simulation._commit_checkpoint = timed_commit
         try:
             for _ in range(repeats):
-                for on, times in ((True, with_ckpt), (False, without)):
+                for on, times, cpu in ((True, with_ckpt, cpu_with), (False, without, cpu_without)):
                     runner.Simulation._checkpoint = timed if on else lambda self, *, wait: None
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.thread_time()
                     sim.run(sim.step + chunk, final=False)
                     times.append(time.perf_counter() - t0)
+                    cpu.append(time.thread_time() - c0)
                     sim.wait_for_logs()
         finally:
             runner.Simulation._checkpoint = real
@@ -203,7 +219,10 @@ def checkpoint_cost(repeats: int) -> None:
     print(f"  chunk with its checkpoint   : {a * 1e3:8.1f} ms ({chunk / a:,.0f} steps/s)")
     print(f"  chunk without               : {b * 1e3:8.1f} ms ({chunk / b:,.0f} steps/s)")
     print(f"  difference                  : {(a - b) * 1e3:8.1f} ms ({(a - b) / b:+.1%})")
+    c, d = float(np.median(cpu_with)), float(np.median(cpu_without))
+    print(f"  loop thread CPU, with/without: {c * 1e3:.1f} / {d * 1e3:.1f} ms ({(c - d) / d:+.1%})")
     print(f"  on the loop's thread        : {np.median(loop_spent) * 1e3:8.2f} ms per checkpoint")
+    print(f"    of which CPU              : {np.median(loop_cpu) * 1e3:8.2f} ms")
     print(f"  commit (background thread)  : {np.median(commits) * 1e3:8.2f} ms (fsync, SHA-256)")
     print(f"  size                        : {size / 1e6:8.2f} MB per checkpoint")
 

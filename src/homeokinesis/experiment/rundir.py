@@ -187,9 +187,10 @@ def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:
     out = Path(out)
     lock, created = _claim(out, overwrite=overwrite)
     try:
+        # first: whoever sees the directory locked (`homeokinesis set`) finds the config
+        write_atomic(out / "config.toml", to_toml(to_mapping(cfg)))
         sim = Simulation(cfg, out)
         sim.lock = lock
-        write_atomic(out / "config.toml", to_toml(to_mapping(cfg)))
         description = sim.model_xml()
         listed = [out / "meta.json"]
         if description is not None:
