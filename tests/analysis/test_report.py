@@ -319,7 +319,10 @@ def test_every_metric_the_analysis_writes_has_a_definition(real_run, snake_run, 
 
 
 def test_key_metrics_are_defined():
-    for names in (*metric_docs.KEY_METRICS.values(), metric_docs.GENERIC_KEY_METRICS):
+    from homeokinesis.robots.registry import robots
+
+    keys = [metric_docs.key_metrics(name) for name in robots()]
+    for names in (*keys, metric_docs.GENERIC_KEY_METRICS):
         assert [n for n in names if definition(n) is None] == []
 
 

@@ -92,6 +92,15 @@ AGENT_METRICS: dict[str, str] = {
     "center_area_165000": "Hull area of the centre's track up to step 165 000, m^2; null "
     "for a shorter run.",
     # a model file (any body)
+    # a Gymnasium environment's agent (worlds/gym.py: gym_metrics); rewards are logged only
+    "episodes": "Episodes begun in the logged steps: the first, plus one per reset.",
+    "resets": "Resets of the environment: episodes that ended (terminated or truncated).",
+    "episode_length_mean": "Mean length of the completed episodes, control steps (null if "
+    "none completed, or if not every step was logged).",
+    "episode_return_mean": "Mean sum of the rewards over the completed episodes (the "
+    "rewards are logged, never used by the controller).",
+    "reward_total": "Sum of the rewards over every logged step (times log_every).",
+    "reward_per_step": "Mean reward per logged step.",
     "root_displacement": "Horizontal distance of the root body from its first to its last "
     "logged position, m; null for a root that cannot move horizontally.",
     "root_path_length": "Length of the root body's horizontal track, the sum of its "
@@ -251,45 +260,7 @@ DEFINITIONS: dict[str, str] = {
     **THRESHOLD_DOCS,
 }
 
-#: The metrics a sweep's table shows first, per robot (dotted agent metric names).
-KEY_METRICS: dict[str, tuple[str, ...]] = {
-    "snake": (
-        "motion_onset_step",
-        "sit_up_count",
-        "jump_count",
-        "center_area_covered",
-        "center_path_length",
-        "c_self_coupling_dominant_fraction",
-        "c_diag_mean.end",
-        "flip_fraction",
-        "saturation_fraction_max",
-        "param_abs_max.C",
-    ),
-    "stamper": (
-        "oscillation_onset_step",
-        "calm_steps_after_corner",
-        "reonset_delay_after_corner",
-        "dominant_frequency",
-        "frequency_ratio",
-        "rocking_amplitude",
-        "displacement",
-        "saturation_fraction_max",
-        "param_abs_max.C",
-    ),
-    "model": (
-        "motion_onset_step",
-        "root_displacement",
-        "root_path_length",
-        "root_area_covered",
-        "root_height.mean",
-        "upside_down_fraction",
-        "joint_range_visited_mean",
-        "flip_fraction",
-        "saturation_fraction_max",
-        "mujoco_warnings_total",
-    ),
-}
-#: Key metrics of a robot not listed in KEY_METRICS: the generic ones.
+#: Key metrics of a robot whose registry entry names none: the generic ones.
 GENERIC_KEY_METRICS = ("E_median", "flip_fraction", "saturation_fraction_max", "param_abs_max.C")
 
 _PATTERNS = [k for k in DEFINITIONS if "*" in k]
@@ -312,5 +283,13 @@ def definition(name: str) -> str | None:
 
 
 def key_metrics(robot: str | None) -> tuple[str, ...]:
-    """The dotted names of the metrics a sweep shows for an agent of kind ``robot``."""
-    return KEY_METRICS.get(robot or "", GENERIC_KEY_METRICS)
+    """The dotted names of the metrics a sweep shows for an agent of kind ``robot``: its
+    registry entry's summary columns (robots/registry.py), else the generic ones."""
+    from homeokinesis.errors import ConfigError
+    from homeokinesis.robots.registry import robot_entry
+
+    try:
+        summary = robot_entry(str(robot)).summary
+    except ConfigError:
+        return GENERIC_KEY_METRICS
+    return tuple(key for _, key in summary) or GENERIC_KEY_METRICS

@@ -625,7 +625,7 @@ def varying_settings(runs: list[SweepRun]) -> list[str]:
 
 
 def sweep_key_metrics(runs: list[SweepRun]) -> list[str]:
-    """Column names of the key metrics (metric_docs.KEY_METRICS) that some run has."""
+    """Column names of the key metrics (the robot's registry summary) that some run has."""
     wanted = []
     for r in runs:
         many = len(r.robots) > 1
@@ -794,7 +794,7 @@ def write_sweep_report(sweep_dir: str | Path, *, run_reports: bool = True) -> Pa
 
     The runs are the sub-folders holding a config.toml (each a run directory). The page
     has a row per run (its folder, linked to its report.html, its seed, the settings that
-    differ between the runs, the key metrics of metric_docs.KEY_METRICS), ordered by those
+    differ between the runs, the key metrics of the robot's registry summary), ordered by those
     settings, then the seed, then the folder's name (naturally: seed2 before seed10), the mean and
     standard deviation of each metric, every scalar metric in a table, and for each
     setting that varies (the seed when nothing else does) a figure of the key metrics
