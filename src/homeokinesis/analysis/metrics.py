@@ -444,7 +444,9 @@ def joint_speed(x: np.ndarray, scale: float | None) -> np.ndarray:
 
 
 def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
-    """The ``scale`` of :func:`joint_speed` for a snake with angle sensors, else None."""
+    """The ``scale`` of :func:`joint_speed` for a body whose sensors are angles (its
+    registry entry's ``speed_scale``, e.g. the snake's with ``sensors = "angle"``), else
+    None (the sensors are speeds already)."""
     path = Path(run_dir) / "config.toml"
     if not path.exists():
         return None
@@ -452,15 +454,25 @@ def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
         cfg = tomllib.load(fh)
     from homeokinesis.experiment.config import upgrade_mapping
 
-    snake = upgrade_mapping(cfg).get("body", {})
-    if snake.get("robot") != "snake" or snake.get("sensors", "velocity") != "angle":
+    cfg = upgrade_mapping(cfg)
+    entry = _entry({"robot": (cfg.get("body") or {}).get("robot")})
+    if entry is None or entry.speed_scale is None:
         return None
-    if log_every != 1:
+    scale = entry.resolve("speed_scale")(cfg)
+    if scale is not None and log_every != 1:
         raise HomeokinesisError(
             f"{run_dir}: the joint speed of angle sensors needs every step logged "
             f"(log_every = {log_every})"
         )
-    return snake["joint_range"] / (cfg["control_interval"] * snake["max_speed"])
+    return scale
+
+
+def snake_speed_scale(cfg: dict) -> float | None:
+    """The snake's: range / (control interval * top speed) with angle sensors, else None."""
+    body = cfg.get("body") or {}
+    if body.get("sensors", "velocity") != "angle":
+        return None
+    return body["joint_range"] / (cfg["control_interval"] * body["max_speed"])
 
 
 def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:

@@ -62,6 +62,10 @@ class RobotEntry:
         metric_columns: ``"module:function"`` of ``function(agent, names) -> list`` of
             the signal columns its metrics read (names: every logged column).
         thresholds: ``"module:NAME"`` of a dict of the thresholds its metrics use.
+        speed_scale: ``"module:function"`` of ``function(config mapping) -> float | None``:
+            for sensors that are angles, the factor that turns the change of x per step
+            into joint speed / top speed (the motion onset is measured on it); None:
+            the sensors are speeds already.
         plots: ``"module:function"`` of ``function(out_dir, agent, run_dir, meta) ->
             list[Path]``, its own figures.
         video: ``"module:function"`` of ``function(run_dir, **options) -> Path``, the
@@ -85,6 +89,7 @@ class RobotEntry:
     metrics: str | None = None
     metric_columns: str | None = None
     thresholds: str | None = None
+    speed_scale: str | None = None
     plots: str | None = None
     video: str | None = "homeokinesis.experiment.video:render_video"
     summary: tuple[tuple[str, str], ...] = ()

@@ -587,6 +587,7 @@ ROBOT = RobotEntry(
     },
     # its metrics (motion onset, sit-ups, jumps, the centre's track) and Figures 6-8 are
     # computed for every agent that logs the snake's observables (analysis.metrics)
+    speed_scale="homeokinesis.analysis.metrics:snake_speed_scale",
     summary=(
         ("onset", "motion_onset_step"),
         ("offC before", "c_offdiag_mean_abs.before_onset"),
