@@ -12,9 +12,10 @@ machine do not change); at the end it reads every chunk back and counts non-fini
 values (a stats column's NaN before the rule's first learning step is documented and
 not counted), and asks MuJoCo for its warning counters. It passes when nothing is
 non-finite, MuJoCo warned of nothing, the memory after warm-up (the first 10 % of the
-run) grows by less than 5 %, the loop's steps per CPU second of the last 10 % are within
-10 % of those just after warm-up, and the checkpoints kept are as many as the rotation
-allows.
+run) grows by less than 5 %, the loop's steps per CPU second in the last tenth of the run
+are at least 0.8 of a typical tenth's (the physics' cost moves with the robot's
+behaviour), the loop's time at a chunk boundary (flush and checkpoint) does not grow, and
+the checkpoints kept are as many as the rotation allows.
 
 Checkpoint cost: the default snake, chunks of 10 000 steps, with and without the
 checkpoint at each chunk boundary (interleaved repeats on one warm simulation): the
@@ -66,17 +67,18 @@ def main() -> None:
         with ProcessPoolExecutor(args.workers, mp_context=spawn, max_tasks_per_child=1) as pool:
             results = list(pool.map(_soak_job, work))
     print(
-        "| scenario | rule | steps/s wall (median, min-max) | loop CPU steps/s | late/early "
-        "CPU rate | RSS after "
+        "| scenario | rule | steps/s wall (median, min-max) | loop CPU steps/s | last tenth "
+        "/ typical | chunk boundary early -> late | RSS after "
         "warm-up -> end | growth | non-finite | MuJoCo warnings | checkpoints kept | "
         "run dir | pass |"
     )
-    print("|---" * 12 + "|")
+    print("|---" * 13 + "|")
     for r in results:
         print(
             f"| {r['scenario']} | {r['rule']} | {r['rate_median']:,.0f} ({r['rate_min']:,.0f}-"
             f"{r['rate_max']:,.0f}) | {r['cpu_rate_median']:,.0f} | "
-            f"{r['rate_late_over_early']:.3f} | {r['rss_warm_mb']:.0f}"
+            f"{r['rate_last_tenth_over_typical']:.2f} | {r['boundary_ms_early']:.0f} -> "
+            f"{r['boundary_ms_late']:.0f} ms | {r['rss_warm_mb']:.0f}"
             f" -> {r['rss_end_mb']:.0f} MB | {r['rss_growth']:+.1%} | {r['nonfinite']} | "
             f"{r['warnings'] or 'none'} | {r['checkpoints']} ({r['checkpoint_mb']:.1f} MB) | "
             f"{r['dir_mb']:.0f} MB | {'yes' if r['passed'] else 'NO'} |"
@@ -91,13 +93,28 @@ def _rss_bytes() -> int:
 
 
 def _du(path: Path) -> int:
-    return sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    total = 0
+    for p in path.rglob("*"):
+        try:  # a temporary file of the writer threads may be gone already
+            total += p.stat().st_size if p.is_file() else 0
+        except FileNotFoundError:
+            pass
+    return total
 
 
 def _soak_job(job: tuple[str, str, int, str]) -> dict:
     scenario, rule, steps, out = job
     cfg = build_config(scenario, settings=[("controller.rule", rule)], steps=steps)
     sim = rundir.create(cfg, Path(out))
+    boundary: list[float] = []  # the loop thread's time at each chunk boundary (flush, checkpoint)
+    real_boundary = runner.Simulation._chunk_boundary
+
+    def timed_boundary(self: runner.Simulation) -> None:
+        t0 = time.perf_counter()
+        real_boundary(self)
+        boundary.append(time.perf_counter() - t0)
+
+    runner.Simulation._chunk_boundary = timed_boundary  # this worker process only
     chunk = cfg.chunk_steps
     rates, cpu_rates, rss, disk = [], [], [], []
     while sim.step < steps:
@@ -112,10 +129,15 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
     nonfinite = _count_nonfinite(Path(out), sim)
     n = len(rates)
     warm = max(1, n // 10)
-    # steadiness from the loop thread's CPU time: other processes on the machine change
-    # the wall-clock rate, not the work per step
-    early = float(np.median(cpu_rates[warm : 2 * warm]))
-    late = float(np.median(cpu_rates[-warm:]))
+    # steadiness from the loop thread's CPU time (other processes on the machine change
+    # the wall-clock rate more): the last tenth of the run is not slower than the run's
+    # tenths are typically. The physics' own cost moves with the robot's behaviour
+    # (contacts), so the tenths differ by +-20 % in either direction.
+    tenths = [float(np.median(part)) for part in np.array_split(np.array(cpu_rates), min(10, n))]
+    early, late = tenths[1], tenths[-1]
+    typical = float(np.median(tenths[1:]))
+    b_early = float(np.median(boundary[warm : 2 * warm])) if boundary else 0.0
+    b_late = float(np.median(boundary[-warm:])) if boundary else 0.0
     ckpts = sorted((Path(out) / "checkpoints").glob("step-*"))
     allowed = runner.KEEP_CHECKPOINTS + len(range(0, steps + 1, cfg.checkpoint_every))
     growth = rss[-1] / rss[warm - 1] - 1
@@ -128,7 +150,17 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
         "rate_max": float(np.max(rates[warm:])),
         "cpu_rate_median": float(np.median(cpu_rates[warm:])),
         "rate_late_over_early": late / early,
-        "series": {"rate": rates, "cpu_rate": cpu_rates, "rss": rss, "disk": disk},
+        "rate_last_tenth_over_typical": late / typical,
+        "cpu_rate_tenths": tenths,
+        "boundary_ms_early": b_early * 1e3,
+        "boundary_ms_late": b_late * 1e3,
+        "series": {
+            "rate": rates,
+            "cpu_rate": cpu_rates,
+            "rss": rss,
+            "disk": disk,
+            "boundary": boundary,
+        },
         "rss_warm_mb": rss[warm - 1] / 1e6,
         "rss_end_mb": rss[-1] / 1e6,
         "rss_growth": growth,
@@ -142,7 +174,8 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
         nonfinite == 0
         and not warnings
         and growth < 0.05
-        and abs(late / early - 1) < 0.10
+        and late / typical > 0.8
+        and b_late < 1.5 * b_early + 0.005
         and len(ckpts) <= allowed
     )
     return result
@@ -172,19 +205,23 @@ def _count_nonfinite(run_dir: Path, sim: runner.Simulation) -> int:
 
 
 def checkpoint_cost(repeats: int) -> None:
-    """The checkpoint at a chunk boundary: time on the loop's thread and per chunk."""
+    """The checkpoint at a chunk boundary: time on the loop's thread and per chunk.
+
+    The same chunk (the same trajectory, so the same physics work) is run again and
+    again from one checkpoint, alternately with and without the checkpoint at its end.
+    """
     base = build_config("snake")
     chunk = base.chunk_steps
-    cfg = dataclasses.replace(base, steps=chunk * (2 * repeats + 2))
+    cfg = dataclasses.replace(base, steps=chunk * 3)
     with tempfile.TemporaryDirectory() as tmp:
         sim = rundir.create(cfg, Path(tmp) / "r")
-        sim.run(chunk, final=False)  # warm-up
+        sim.run(chunk, final=False)  # warm-up: compiled code, a snake that moves
+        start = sim.checkpoint()
         real = runner.Simulation._checkpoint
-        loop_spent: list[float] = []
-        commits: list[float] = []
         real_commit = runner.Simulation._commit_checkpoint
-
+        loop_spent: list[float] = []
         loop_cpu: list[float] = []
+        commits: list[float] = []
 
         def timed(self, *, wait):
             t0, c0 = time.perf_counter(), time.thread_time()
@@ -198,33 +235,39 @@ def checkpoint_cost(repeats: int) -> None:
             real_commit(self, tmp, final, step)
             commits.append(time.perf_counter() - t0)
 
-        with_ckpt, without, cpu_with, cpu_without = [], [], [], []
+        wall: dict[bool, list[float]] = {True: [], False: []}
+        cpu: dict[bool, list[float]] = {True: [], False: []}
         runner.Simulation._commit_checkpoint = timed_commit
         try:
             for _ in range(repeats):
-                for on, times, cpu in ((True, with_ckpt, cpu_with), (False, without, cpu_without)):
+                for on in (True, False):
+                    sim.restore(start)
                     runner.Simulation._checkpoint = timed if on else lambda self, *, wait: None
                     t0, c0 = time.perf_counter(), time.thread_time()
                     sim.run(sim.step + chunk, final=False)
-                    times.append(time.perf_counter() - t0)
-                    cpu.append(time.thread_time() - c0)
+                    wall[on].append(time.perf_counter() - t0)
+                    cpu[on].append(time.thread_time() - c0)
+                    runner.Simulation._checkpoint = real
                     sim.wait_for_logs()
         finally:
             runner.Simulation._checkpoint = real
             runner.Simulation._commit_checkpoint = real_commit
-        ckpt = runner.latest_checkpoint(sim.run_dir)
-        size = sum(f.stat().st_size for f in ckpt.iterdir())
-    a, b = float(np.median(with_ckpt)), float(np.median(without))
-    print(f"snake, chunks of {chunk} steps, {repeats} interleaved repeats (medians):")
-    print(f"  chunk with its checkpoint   : {a * 1e3:8.1f} ms ({chunk / a:,.0f} steps/s)")
-    print(f"  chunk without               : {b * 1e3:8.1f} ms ({chunk / b:,.0f} steps/s)")
-    print(f"  difference                  : {(a - b) * 1e3:8.1f} ms ({(a - b) / b:+.1%})")
-    c, d = float(np.median(cpu_with)), float(np.median(cpu_without))
-    print(f"  loop thread CPU, with/without: {c * 1e3:.1f} / {d * 1e3:.1f} ms ({(c - d) / d:+.1%})")
-    print(f"  on the loop's thread        : {np.median(loop_spent) * 1e3:8.2f} ms per checkpoint")
-    print(f"    of which CPU              : {np.median(loop_cpu) * 1e3:8.2f} ms")
-    print(f"  commit (background thread)  : {np.median(commits) * 1e3:8.2f} ms (fsync, SHA-256)")
-    print(f"  size                        : {size / 1e6:8.2f} MB per checkpoint")
+        size = sum(f.stat().st_size for f in start.iterdir())
+    # the fastest of the repeats: on a shared machine the others are slowed by its load
+    a, b = float(np.min(wall[True])), float(np.min(wall[False]))
+    c, d = float(np.min(cpu[True])), float(np.min(cpu[False]))
+    print(
+        f"snake, the same {chunk}-step chunk {repeats} times each way (fastest; checkpoint "
+        "times: medians):"
+    )
+    print(f"  chunk with its checkpoint    : {a * 1e3:8.1f} ms wall ({chunk / a:,.0f} steps/s)")
+    print(f"  chunk without                : {b * 1e3:8.1f} ms wall ({chunk / b:,.0f} steps/s)")
+    print(f"  difference                   : {(a - b) * 1e3:8.1f} ms ({(a - b) / b:+.1%})")
+    print(f"  loop thread CPU with/without : {c * 1e3:.1f} / {d * 1e3:.1f} ms ({(c - d) / d:+.1%})")
+    print(f"  checkpoint on the loop thread: {np.median(loop_spent) * 1e3:8.2f} ms per checkpoint")
+    print(f"    of which CPU               : {np.median(loop_cpu) * 1e3:8.2f} ms")
+    print(f"  commit (background thread)   : {np.median(commits) * 1e3:8.2f} ms (fsync, SHA-256)")
+    print(f"  size                         : {size / 1e6:8.2f} MB per checkpoint")
 
 
 if __name__ == "__main__":
