@@ -283,6 +283,21 @@ def test_a_damaged_meta_json_is_named(tmp_path, reference):
         read_meta(out)
 
 
+def test_resume_refuses_a_chunk_file_the_run_did_not_write(tmp_path, reference):
+    out = tmp_path / "foreign"
+    shutil.copytree(reference, out)
+    stray = out / "timeseries" / "signals-0000000150.parquet"
+    shutil.copy(out / "timeseries" / "signals-0000000300.parquet", stray)
+    before = snapshot(out)
+    with pytest.raises(
+        HomeokinesisError, match=r"signals-0000000150.parquet is not in the manifest"
+    ):
+        rundir.resume(out, steps=1500)
+    assert snapshot(out) == before
+    with pytest.raises(HomeokinesisError, match=r"not written by this run"):
+        read_stream(out, "signals")
+
+
 def test_a_run_written_before_manifests_resumes_and_gets_one(tmp_path, reference):
     part = finished(small(steps=600), tmp_path / "old")
     (part / "manifest.json").unlink()

@@ -495,6 +495,15 @@ def _plan_resume(run_dir: Path, steps: int | None) -> _Plan:
             _check_agreement(run_dir, cfg, {"config": meta["config"], "step": 0}, "meta.json")
         sim = Simulation(cfg, run_dir)
         notes.append("no intact checkpoint: the run starts again from step 0 (same bits)")
+    if files is not None:
+        listed = {run_dir / rel for rel, e in files.items() if "stream" in e}
+        for path in sorted((run_dir / "timeseries").glob("*-*.parquet")):
+            first = path.name.rsplit("-", 1)[-1].split(".")[0]
+            if path not in listed and first.isdigit() and int(first) < sim.step:
+                raise HomeokinesisError(
+                    f"{path} is not in the manifest: it was not written by this run; move "
+                    "it away, then resume"
+                )
     if sim.step >= cfg.steps:
         if steps is not None:
             raise HomeokinesisError(

@@ -401,8 +401,11 @@ class Simulation:
         except manifest.ManifestError:
             files = {}
         steps = sorted(manifest.checkpoints(files))
-        ends = [e["steps"][1] for _, e in manifest.chunks(files, "signals")]
-        logged = f"the logs of steps 0-{max(ends) - 1}" if ends else "no logs"
+        ends = [  # both streams: the logs are complete up to where the shorter one ends
+            max(e["steps"][1] for _, e in listed) if listed else 0
+            for listed in (manifest.chunks(files, "signals"), manifest.chunks(files, "params"))
+        ]
+        logged = f"the logs of steps 0-{min(ends) - 1}" if min(ends) else "no logs"
         where = f"{self.run_dir}"
         if steps:
             saved = f"Saved in {where}: {logged} and a checkpoint at step {steps[-1]}."
