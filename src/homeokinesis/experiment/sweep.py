@@ -97,7 +97,8 @@ frequency ratio, calm phases for the stamper; generic ones otherwise); report.ht
 the figures of each metric against each swept setting.
 
 **Local backend** (``--backend local``, the default): a pool of ``--workers`` processes
-(default: the CPUs this process may use), started with 'spawn' and with
+(default: the CPUs this process may use), forked by a fork server (a fresh process that
+has imported the package and loaded the compiled kernels once) and with
 ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` and
 ``NUMBA_NUM_THREADS`` set to 1 in their environment, so that N workers use N cores and
 do not fight over them. ``--workers 1`` (or a single run to do) runs in this process
@@ -699,7 +700,7 @@ def _environment(values: Mapping[str, str]) -> Iterator[None]:
 
 
 class _Pool:
-    """A process pool on this machine, single-threaded workers, started with 'spawn'.
+    """A process pool on this machine, single-threaded workers, forked by a fork server.
 
     The workers are spawned while :data:`THREAD_ENV` is in this process's environment,
     so they have it before they import numpy or numba.
@@ -714,7 +715,11 @@ class _Pool:
         self._killed = False
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        ctx = multiprocessing.get_context("spawn")
+        # a fork server (a fresh, single-threaded process, started with THREAD_ENV) that
+        # has imported everything and loaded the kernels once (experiment/warm.py), so
+        # each worker is forked ready instead of importing and loading for ~2.5 s
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["homeokinesis.experiment.warm"])
         return ProcessPoolExecutor(self.capacity, mp_context=ctx, initializer=_worker_init)
 
     def submit(self, job: Job) -> Any:
