@@ -371,7 +371,7 @@ def test_sweep_page_has_a_row_per_run_and_a_figure_per_varying_setting(tmp_path,
     table = page.table("run")
     head = table[0]
     assert head[:3] == ["run", "seed", "controller.eps_c"]
-    assert "jump_count" in head and "center_area_covered" in head
+    assert "jump_count" in head and "center_path_length" in head  # the snake's summary
     runs = table[1:-2]
     assert [r[0] for r in runs] == ["eps0-seed0", "eps0-seed1", "eps1-seed0", "eps1-seed1"]
     assert [r[2] for r in runs] == ["0.05", "0.05", "0.1", "0.1"]
