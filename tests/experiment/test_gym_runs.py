@@ -159,7 +159,8 @@ def test_events_other_than_set_param_are_refused_for_an_env():
 
 def test_the_video_of_a_mujoco_env_is_rendered_by_the_env(tmp_path):
     out = _run(tmp_path, "ip", "gym:InvertedPendulum-v5", "--steps", "100")
-    assert main(["video", str(out), "--seconds", "1", "--width", "160", "--height", "120"]) == 0
+    args = ["--seconds", "1", "--speed", "1", "--width", "160", "--height", "120"]
+    assert main(["video", str(out), *args]) == 0
     frames = imageio.mimread(out / "video.mp4")
     assert len(frames) >= 20 and frames[0].shape == (120, 160, 3)
     assert np.std(frames[0]) > 5  # a picture, not a blank frame

@@ -428,7 +428,8 @@ def render_gym_video(
     cols = read_stream(run_dir, "signals", ["step", *qcols])
     steps = cols["step"]
     qpos = np.stack([cols[c] for c in qcols], axis=1)
-    wanted = start + np.arange(0.0, seconds * fps) * (speed / fps) / cfg.control_interval
+    # ``seconds`` of simulated time, shown at ``speed`` simulated seconds per video second
+    wanted = start + np.arange(0.0, seconds / speed * fps) * (speed / fps) / cfg.control_interval
     wanted = wanted[wanted <= steps[-1]]
     if len(wanted) == 0:
         raise HomeokinesisError(
