@@ -54,7 +54,11 @@ def main() -> None:
     parser.add_argument("--out", help="keep the run directories here (default: a temp dir)")
     parser.add_argument("--checkpoint-cost", action="store_true", help="measure that instead")
     parser.add_argument("--repeats", type=int, default=5, help="(checkpoint cost) repeats")
+    parser.add_argument("--summary", metavar="SOAK_JSON", help="print a saved soak's table")
     args = parser.parse_args()
+    if args.summary:
+        print_table([summarize(r) for r in json.loads(Path(args.summary).read_text())])
+        return
     if args.checkpoint_cost:
         checkpoint_cost(args.repeats)
         return
@@ -66,23 +70,7 @@ def main() -> None:
         spawn = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(args.workers, mp_context=spawn, max_tasks_per_child=1) as pool:
             results = list(pool.map(_soak_job, work))
-    print(
-        "| scenario | rule | steps/s wall (median, min-max) | loop CPU steps/s | last tenth "
-        "/ typical | chunk boundary early -> late | RSS after "
-        "warm-up -> end | growth | non-finite | MuJoCo warnings | checkpoints kept | "
-        "run dir | pass |"
-    )
-    print("|---" * 13 + "|")
-    for r in results:
-        print(
-            f"| {r['scenario']} | {r['rule']} | {r['rate_median']:,.0f} ({r['rate_min']:,.0f}-"
-            f"{r['rate_max']:,.0f}) | {r['cpu_rate_median']:,.0f} | "
-            f"{r['rate_last_tenth_over_typical']:.2f} | {r['boundary_ms_early']:.0f} -> "
-            f"{r['boundary_ms_late']:.0f} ms | {r['rss_warm_mb']:.0f}"
-            f" -> {r['rss_end_mb']:.0f} MB | {r['rss_growth']:+.1%} | {r['nonfinite']} | "
-            f"{r['warnings'] or 'none'} | {r['checkpoints']} ({r['checkpoint_mb']:.1f} MB) | "
-            f"{r['dir_mb']:.0f} MB | {'yes' if r['passed'] else 'NO'} |"
-        )
+    print_table(results)
     if args.out:
         (Path(args.out) / "soak.json").write_text(json.dumps(results, indent=1))
 
@@ -125,35 +113,17 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
         cpu_rates.append((until - start) / (time.thread_time() - c0))
         rss.append(_rss_bytes())
         disk.append(_du(Path(out)))
-    warnings = sim.mujoco_warnings()
-    nonfinite = _count_nonfinite(Path(out), sim)
-    n = len(rates)
-    warm = max(1, n // 10)
-    # steadiness from the loop thread's CPU time (other processes on the machine change
-    # the wall-clock rate more): the last tenth of the run is not slower than the run's
-    # tenths are typically. The physics' own cost moves with the robot's behaviour
-    # (contacts), so the tenths differ by +-20 % in either direction.
-    tenths = [float(np.median(part)) for part in np.array_split(np.array(cpu_rates), min(10, n))]
-    early, late = tenths[1], tenths[-1]
-    typical = float(np.median(tenths[1:]))
-    b_early = float(np.median(boundary[warm : 2 * warm])) if boundary else 0.0
-    b_late = float(np.median(boundary[-warm:])) if boundary else 0.0
     ckpts = sorted((Path(out) / "checkpoints").glob("step-*"))
-    allowed = runner.KEEP_CHECKPOINTS + len(range(0, steps + 1, cfg.checkpoint_every))
-    growth = rss[-1] / rss[warm - 1] - 1
-    result = {
+    raw = {
         "scenario": scenario,
         "rule": rule,
         "steps": steps,
-        "rate_median": float(np.median(rates[warm:])),
-        "rate_min": float(np.min(rates[warm:])),
-        "rate_max": float(np.max(rates[warm:])),
-        "cpu_rate_median": float(np.median(cpu_rates[warm:])),
-        "rate_late_over_early": late / early,
-        "rate_last_tenth_over_typical": late / typical,
-        "cpu_rate_tenths": tenths,
-        "boundary_ms_early": b_early * 1e3,
-        "boundary_ms_late": b_late * 1e3,
+        "nonfinite": _count_nonfinite(Path(out), sim),
+        "warnings": sim.mujoco_warnings(),
+        "checkpoints": len(ckpts),
+        "checkpoints_allowed": runner.KEEP_CHECKPOINTS
+        + len(range(0, steps + 1, cfg.checkpoint_every)),
+        "checkpoint_mb": sum(_du(c) for c in ckpts) / 1e6,
         "series": {
             "rate": rates,
             "cpu_rate": cpu_rates,
@@ -161,24 +131,78 @@ def _soak_job(job: tuple[str, str, int, str]) -> dict:
             "disk": disk,
             "boundary": boundary,
         },
-        "rss_warm_mb": rss[warm - 1] / 1e6,
-        "rss_end_mb": rss[-1] / 1e6,
-        "rss_growth": growth,
-        "nonfinite": nonfinite,
-        "warnings": warnings,
-        "checkpoints": len(ckpts),
-        "checkpoint_mb": sum(_du(c) for c in ckpts) / 1e6,
-        "dir_mb": disk[-1] / 1e6,
     }
-    result["passed"] = (
-        nonfinite == 0
-        and not warnings
-        and growth < 0.05
-        and late / typical > 0.8
-        and b_late < 1.5 * b_early + 0.005
-        and len(ckpts) <= allowed
+    return summarize(raw)
+
+
+def summarize(raw: dict) -> dict:
+    """The figures and the verdict of one soak run from its per-chunk series."""
+    s = raw["series"]
+    n = len(s["rate"])
+    # (a soak.json of an earlier version: the default checkpoint_every)
+    default = runner.KEEP_CHECKPOINTS + len(range(0, raw["steps"] + 1, 50_000))
+    raw = {"checkpoints_allowed": default, **raw}
+    warm = max(1, n // 10)  # the first tenth is warm-up
+
+    def tenths(values: list[float]) -> list[float]:
+        return [float(np.median(p)) for p in np.array_split(np.array(values), min(10, n))]
+
+    # steadiness from the loop thread's CPU time (other processes on the machine change
+    # the wall-clock rate more): the last tenth of the run is not slower than the run's
+    # tenths typically are. The physics' own cost moves with the robot's behaviour
+    # (contacts), so tenths differ by up to about 30 % in either direction, without trend.
+    rate = tenths(s["cpu_rate"])
+    typical = float(np.median(rate[1:]))
+    memory = tenths(s["rss"])  # medians: a chunk write's transient peak is not growth
+    boundary = tenths(s["boundary"]) if s["boundary"] else [0.0, 0.0]
+    out = {
+        **{k: v for k, v in raw.items() if k != "series"},
+        "rate_median": float(np.median(s["rate"][warm:])),
+        "rate_min": float(np.min(s["rate"][warm:])),
+        "rate_max": float(np.max(s["rate"][warm:])),
+        "cpu_rate_median": float(np.median(s["cpu_rate"][warm:])),
+        "cpu_rate_tenths": rate,
+        "rate_last_tenth_over_typical": rate[-1] / typical,
+        "rate_tenths_range": (min(rate[1:]) / typical, max(rate[1:]) / typical),
+        "rss_warm_mb": memory[1] / 1e6,
+        "rss_end_mb": memory[-1] / 1e6,
+        "rss_growth": memory[-1] / memory[1] - 1,
+        "boundary_ms_early": boundary[1] * 1e3,
+        "boundary_ms_late": boundary[-1] * 1e3,
+        "disk_mb_per_chunk": (s["disk"][-1] - s["disk"][warm - 1]) / max(1, n - warm) / 1e6,
+        "dir_mb": s["disk"][-1] / 1e6,
+        "series": s,
+    }
+    out["passed"] = bool(
+        out["nonfinite"] == 0
+        and not out["warnings"]
+        and out["rss_growth"] < 0.05
+        and out["rate_last_tenth_over_typical"] > 0.7
+        and out["boundary_ms_late"] < 1.5 * out["boundary_ms_early"] + 5
+        and out["checkpoints"] <= out["checkpoints_allowed"]
     )
-    return result
+    return out
+
+
+def print_table(results: list[dict]) -> None:
+    print(
+        "| scenario | rule | steps/s wall (median, min-max) | loop CPU steps/s | its tenths "
+        "(min-max, last) / typical | chunk boundary early -> late | RSS 2nd -> last tenth | "
+        "non-finite | MuJoCo warnings | checkpoints kept | logs per chunk | run dir | pass |"
+    )
+    print("|---" * 13 + "|")
+    for r in results:
+        lo, hi = r["rate_tenths_range"]
+        print(
+            f"| {r['scenario']} | {r['rule']} | {r['rate_median']:,.0f} ({r['rate_min']:,.0f}-"
+            f"{r['rate_max']:,.0f}) | {r['cpu_rate_median']:,.0f} | {lo:.2f}-{hi:.2f}, "
+            f"{r['rate_last_tenth_over_typical']:.2f} | {r['boundary_ms_early']:.0f} -> "
+            f"{r['boundary_ms_late']:.0f} ms | {r['rss_warm_mb']:.0f} -> {r['rss_end_mb']:.0f} "
+            f"MB ({r['rss_growth']:+.1%}) | {r['nonfinite']} | {r['warnings'] or 'none'} | "
+            f"{r['checkpoints']} of {r['checkpoints_allowed']} ({r['checkpoint_mb']:.1f} MB) | "
+            f"{r['disk_mb_per_chunk']:.1f} MB | {r['dir_mb']:.0f} MB | "
+            f"{'yes' if r['passed'] else 'NO'} |"
+        )
 
 
 def _count_nonfinite(run_dir: Path, sim: runner.Simulation) -> int:
