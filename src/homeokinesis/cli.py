@@ -9,8 +9,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from homeokinesis.errors import HomeokinesisError
 
 
@@ -293,6 +291,8 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The controller alone on a synthetic linear plant x' = 0.8 y + noise."""
+    import numpy as np
+
     from homeokinesis import Homeokinetic
 
     n = args.n

@@ -393,3 +393,12 @@ def test_events_beyond_the_last_step_are_named_at_the_start(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "2 scripted event(s) lie at or beyond the run's 200 steps" in err
     assert "move_body at step 19200" in err
+
+
+def test_keep_checkpoints_bounds_the_checkpoints_kept(tmp_path):
+    cfg = dataclasses.replace(
+        scenario("snake"), steps=1000, chunk_steps=100, checkpoint_every=500, keep_checkpoints=1
+    )
+    rundir.create(cfg, tmp_path / "r").run(1000)
+    kept = sorted(int(p.name.split("-")[1]) for p in (tmp_path / "r/checkpoints").glob("step-*"))
+    assert kept == [0, 500, 1000]  # the newest one, and those at multiples of 500

@@ -103,7 +103,18 @@ class RunConfig:
         10, "log the controller's matrices (its params()) every k-th control step", ge=1
     )
     chunk_steps: int = param(10_000, "control steps per Parquet chunk file", ge=1)
-    checkpoint_every: int = param(50_000, "control steps between checkpoints", ge=1)
+    checkpoint_every: int = param(
+        50_000,
+        "control steps between the checkpoints kept for good (one is also taken at step 0 "
+        "and at every chunk boundary)",
+        ge=1,
+    )
+    keep_checkpoints: int = param(
+        3,  # experiment.runner.KEEP_CHECKPOINTS
+        "the newest checkpoints kept (one is taken at every chunk boundary); those at "
+        "multiples of checkpoint_every are kept as well",
+        ge=1,
+    )
     learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
     world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     body: BodyConfig = param(

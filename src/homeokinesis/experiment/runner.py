@@ -48,8 +48,9 @@ from homeokinesis.worlds.base import Body, World
 # 2: state.json also holds the run's configuration (format 1 is still read)
 CHECKPOINT_FORMAT = 2
 #: A checkpoint is taken at step 0 and at every chunk boundary (about 1 % of a chunk's
-#: time, measured: docs/run-directory.md); the newest KEEP_CHECKPOINTS are kept, and
-#: those at multiples of ``checkpoint_every``, the rest are deleted.
+#: time, measured: docs/run-directory.md); the newest ``keep_checkpoints`` (a setting,
+#: default KEEP_CHECKPOINTS) are kept, and those at multiples of ``checkpoint_every``,
+#: the rest are deleted.
 KEEP_CHECKPOINTS = 3
 #: The log buffers may take at most this share of the memory available at start-up.
 LOG_MEMORY_SHARE = 0.5
@@ -518,7 +519,7 @@ class Simulation:
         The buffered log rows are written first: a checkpoint closes a log chunk, so the
         logs on disk end exactly where it starts, and it is listed in the manifest only
         once they are on disk. Older checkpoints beyond the newest
-        :data:`KEEP_CHECKPOINTS` are deleted, except those at multiples of
+        ``keep_checkpoints`` (a setting) are deleted, except those at multiples of
         ``checkpoint_every``.
         """
         if self.run_dir is None:
@@ -578,7 +579,7 @@ class Simulation:
         self.manifest.add({f: {"checkpoint": step} for f in sorted(final.iterdir())})
         kept = sorted(manifest.checkpoints(self.manifest.files()))
         every = self.cfg.checkpoint_every
-        keep = set(kept[-KEEP_CHECKPOINTS:]) | {s for s in kept if s % every == 0}
+        keep = set(kept[-self.cfg.keep_checkpoints :]) | {s for s in kept if s % every == 0}
         gone = [s for s in kept if s not in keep]
         if gone:
             self.manifest.remove(lambda rel, e: e.get("checkpoint") not in gone)
