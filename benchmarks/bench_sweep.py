@@ -1,22 +1,35 @@
 """Wall time of a sweep with 1 and 2 workers, on the local and the Ray backend.
 
 Run: .venv/bin/python benchmarks/bench_sweep.py [--runs 8] [--steps 20000] [--backend B]
+[--repeat 3] [--cli]
 
 Each measurement is one :func:`homeokinesis.experiment.sweep.run_sweep` of the default
 snake over ``--runs`` seeds into a fresh folder, as ``homeokinesis sweep snake --seeds
 0-7 --steps 20000 --workers W [--backend ray]`` runs it, without the sweep's report
-page (the same for every measurement). Local: the time includes starting the worker
-processes (``--workers 1`` runs in this process). Ray: a fresh local instance with 2
-CPUs is started before each measurement and not timed, as a cluster is there before a
-sweep; its worker processes start within the timed part. The issue's target: 2 workers
-at least 1.8 times faster than 1 on a 2-core machine. The load average is printed before
-and after, since other processes on the machine slow the workers down.
+page (the same for every measurement), in this process, after one untimed sweep of one
+short run has loaded what a run needs (as the first run of a sweep does). Local: the
+time includes starting the worker processes (``--workers 1`` runs in this process).
+Ray: a fresh local instance with 2 CPUs is started before each measurement and not
+timed, as a cluster is there before a sweep; its worker processes start, import the
+package and load the kernels within the timed part. The issue's target: 2 workers at
+least 1.8 times faster than 1 on a 2-core machine.
+
+``--cli`` times the whole command instead, ``homeokinesis sweep ... --quiet`` in a new
+process (local backend only): Python's start, the imports, the sweep's report page.
+
+With ``--repeat R`` the 1- and 2-worker measurements alternate R times, so both see the
+same machine, and the medians and the median of the per-repeat ratios are printed. The
+load average is printed before and after, since other processes on the machine slow the
+workers down.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,9 +37,8 @@ from pathlib import Path
 from homeokinesis.experiment.sweep import run_sweep
 
 
-def measure(backend: str, workers: int, runs: int, steps: int, root: Path) -> float:
+def measure(backend: str, workers: int, runs: int, steps: int, out: Path) -> float:
     """Seconds for ``runs`` snake runs of ``steps`` steps with ``workers`` at a time."""
-    out = root / f"{backend}-w{workers}"
     ray = None
     if backend == "ray":
         import ray
@@ -54,20 +66,54 @@ def measure(backend: str, workers: int, runs: int, steps: int, root: Path) -> fl
     return seconds
 
 
+def measure_cli(workers: int, runs: int, steps: int, out: Path) -> float:
+    """Seconds of ``homeokinesis sweep snake`` in a new process, start to exit."""
+    command = [
+        *(str(Path(sys.executable).with_name("homeokinesis")), "sweep", "snake"),
+        *("--seeds", f"0-{runs - 1}", "--steps", str(steps), "--workers", str(workers)),
+        *("--out", str(out), "--quiet"),
+    ]
+    t0 = time.perf_counter()
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=8)
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--backend", action="append", choices=("local", "ray"))
+    parser.add_argument("--repeat", type=int, default=1)
+    parser.add_argument("--cli", action="store_true", help="time the whole command")
     args = parser.parse_args()
+    backends = ["local"] if args.cli else args.backend or ["local", "ray"]
     print(f"{os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
-    print(f"{args.runs} snake runs x {args.steps} steps")
+    what = "whole commands" if args.cli else "run_sweep in this process"
+    print(f"{args.runs} snake runs x {args.steps} steps, {args.repeat} repeat(s), {what}")
     with tempfile.TemporaryDirectory() as tmp:
-        for backend in args.backend or ["local", "ray"]:
-            times = {w: measure(backend, w, args.runs, args.steps, Path(tmp)) for w in (1, 2)}
+        if not args.cli:
+            run_sweep("snake", Path(tmp) / "warm", seeds=[0], steps=100, progress=False)
+        for backend in backends:
+            times: dict[int, list[float]] = {1: [], 2: []}
+            for k in range(args.repeat):
+                for w in (1, 2):
+                    out = Path(tmp) / f"{backend}-w{w}-{k}"
+                    seconds = (
+                        measure_cli(w, args.runs, args.steps, out)
+                        if args.cli
+                        else measure(backend, w, args.runs, args.steps, out)
+                    )
+                    times[w].append(seconds)
+                print(
+                    f"{backend:>5} #{k}: 1 worker {times[1][-1]:6.1f} s, "
+                    f"2 workers {times[2][-1]:6.1f} s, ratio {times[1][-1] / times[2][-1]:.2f}",
+                    flush=True,
+                )
+            ratios = [a / b for a, b in zip(times[1], times[2], strict=True)]
+            one, two = statistics.median(times[1]), statistics.median(times[2])
             print(
-                f"{backend:>5}: 1 worker {times[1]:6.1f} s, 2 workers {times[2]:6.1f} s, "
-                f"ratio {times[1] / times[2]:.2f}"
+                f"{backend:>5} median: 1 worker {one:6.1f} s, 2 workers {two:6.1f} s, "
+                f"ratio of medians {one / two:.2f}, median ratio {statistics.median(ratios):.2f}"
             )
     print(f"load average after: {os.getloadavg()}")
 

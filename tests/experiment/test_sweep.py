@@ -274,16 +274,55 @@ def test_ctrl_c_stops_a_local_pool_cleanly_and_the_sweep_resumes(tmp_path):
     assert table == [("seed0", "ok", steps), ("seed1", "interrupted", result.rows[1]["steps_done"])]
 
 
-def test_local_workers_are_single_threaded_and_the_environment_is_restored():
-    from homeokinesis.experiment.sweep import _Pool
+def _worker_state() -> dict:
+    """What a worker reports of itself (runs in the worker)."""
+    import sys
 
+    from threadpoolctl import threadpool_info
+
+    return {
+        "env": {k: os.environ.get(k) for k in THREAD_ENV},
+        "blas_threads": {i["num_threads"] for i in threadpool_info()},
+        "parent": os.getppid(),
+        "numba_kernels_loaded": "homeokinesis.controllers.kernel" in sys.modules,
+    }
+
+
+@pytest.mark.parametrize("fork", [True, False], ids=["forked-here", "fork-server"])
+def test_local_workers_are_single_threaded_warm_and_the_environment_is_restored(fork, monkeypatch):
+    from homeokinesis.experiment import sweep
+
+    monkeypatch.setattr(sweep, "_can_fork", lambda: fork)
     before = {k: os.environ.get(k) for k in THREAD_ENV}
-    pool = _Pool(1)
-    try:  # os.getenv runs in the worker
-        assert {k: pool._pool.submit(os.getenv, k).result() for k in THREAD_ENV} == THREAD_ENV
+    pool = sweep._Pool(2, rules=["homeokinetic"])
+    try:
+        states = [pool._pool.submit(_worker_state).result() for _ in range(4)]
     finally:
         pool.close()
     assert {k: os.environ.get(k) for k in THREAD_ENV} == before
+    for state in states:
+        assert state["env"] == THREAD_ENV
+        assert state["blas_threads"] <= {1}  # every BLAS library found runs on one thread
+        assert state["numba_kernels_loaded"]  # forked after the warm-up
+        # forked from this process, or from the fork server (a child of this process)
+        assert (state["parent"] == os.getpid()) is fork
+
+
+def test_workers_are_forked_here_only_while_no_other_thread_runs():
+    from homeokinesis.experiment.sweep import _can_fork
+
+    # other tests may leave threads of their own (Ray's, Rerun's) in this process
+    alone = threading.active_count() == 1
+    assert _can_fork() is alone
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert not _can_fork()
+    finally:
+        release.set()
+        other.join()
+    assert _can_fork() is alone
 
 
 # --- both backends give the same runs --------------------------------------------------

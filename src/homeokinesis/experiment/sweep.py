@@ -97,19 +97,24 @@ frequency ratio, calm phases for the stamper; generic ones otherwise); report.ht
 the figures of each metric against each swept setting.
 
 **Local backend** (``--backend local``, the default): a pool of ``--workers`` processes
-(default: the CPUs this process may use), forked by a fork server (a fresh process that
-has imported the package and loaded the compiled kernels once) and with
-``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``, ``MKL_NUM_THREADS`` and
-``NUMBA_NUM_THREADS`` set to 1 in their environment, so that N workers use N cores and
-do not fight over them. ``--workers 1`` (or a single run to do) runs in this process
-(handy for a debugger).
+(default: the CPUs this process may use), each forked ready to run from a process that
+has imported what a run needs and loaded the sweep's compiled kernels: the sweep's own
+process on Linux when no other Python thread runs in it (the usual case; a worker then
+starts in milliseconds instead of about 2 s), else a fork server (a fresh process that
+warms up once). Each worker has ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS``,
+``MKL_NUM_THREADS`` and ``NUMBA_NUM_THREADS`` set to 1 in its environment and its BLAS
+libraries set to one thread (threadpoolctl), so that N workers use N cores and do not
+fight over them. ``--workers 1`` (or a single run to do) runs in this process (handy for
+a debugger).
 The rules' compiled kernels, and each rule's fused sensor-to-motor step
 (``wired_step`` beside its kernel), use numba's ``cache=True``: they are compiled once
 into ``__pycache__`` next to their source (or numba's user cache where that is
 read-only) and every worker loads them from there, so workers do not recompile them.
 
 **Ray backend** (``--backend ray``, ``pip install 'homeokinesis[ray]'``): every run is a
-Ray task of 1 CPU, with the same single-threaded environment (the task's runtime_env).
+Ray task of 1 CPU, single-threaded as a local worker (the task sets its BLAS libraries to
+one thread and :data:`THREAD_ENV` first; no runtime_env, which would keep the task off the
+workers Ray has already started).
 Without ``--address`` a local Ray instance is started with ``--workers`` CPUs (default:
 all) and stopped at the end; ``--address auto`` joins the cluster this machine is part
 of (``ray start`` was run on it), ``--address ray://HOST:10001`` connects to a remote
@@ -475,8 +480,35 @@ _STOP = threading.Event()
 
 def _worker_init() -> None:
     """Start of a local worker: Ctrl-C between runs means "start no new run" (during a
-    run the Simulation's own handler stops it cleanly after its current step)."""
+    run the Simulation's own handler stops it cleanly after its current step); SIGTERM
+    ends it; its BLAS libraries use one thread (a worker forked from the sweep's own
+    process has them as that process loaded them)."""
     signal.signal(signal.SIGINT, lambda signum, frame: _STOP.set())
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _single_threaded()
+
+
+def _single_threaded() -> None:
+    """This process's BLAS libraries on one thread, and :data:`THREAD_ENV` for what it
+    starts or imports from now on."""
+    from threadpoolctl import threadpool_limits
+
+    os.environ.update(THREAD_ENV)
+    threadpool_limits(limits=1)
+
+
+def run_single_threaded(job: Job) -> dict[str, Any]:
+    """:func:`run_point` in a process of its own (a Ray task): single-threaded first."""
+    _single_threaded()
+    return run_point(job)
+
+
+def _can_fork() -> bool:
+    """Whether the workers may be forked from this process: on Linux, while no other
+    Python thread runs in it (none holds a lock the children would inherit held). The
+    native thread pools this process may hold (OpenBLAS's, Arrow's) are idle between
+    runs and stop or re-create themselves across a fork."""
+    return sys.platform.startswith("linux") and threading.active_count() == 1
 
 
 def _on_shared_fs(job: Job) -> bool:
@@ -700,14 +732,18 @@ def _environment(values: Mapping[str, str]) -> Iterator[None]:
 
 
 class _Pool:
-    """A process pool on this machine, single-threaded workers, forked by a fork server.
+    """A process pool on this machine, single-threaded workers, forked ready to run.
 
-    The workers are spawned while :data:`THREAD_ENV` is in this process's environment,
-    so they have it before they import numpy or numba.
+    The workers are forked from a process that has imported what a run needs and loaded
+    the sweep's compiled kernels (:func:`homeokinesis.experiment.warm.warm_up`): this
+    process, where :func:`_can_fork` says it is safe, so a worker starts in milliseconds;
+    else a fork server (a fresh process, started with :data:`THREAD_ENV`, that warms up
+    once). Each worker runs its BLAS libraries on one thread and has :data:`THREAD_ENV`.
     """
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, *, rules: Sequence[str] = (), plots: bool = False) -> None:
         self.capacity = workers
+        self._rules, self._plots = tuple(rules), plots
         self._env = _environment(THREAD_ENV)
         self._env.__enter__()
         self._before = {p.pid for p in multiprocessing.active_children()}
@@ -715,12 +751,20 @@ class _Pool:
         self._killed = False
 
     def _new_pool(self) -> ProcessPoolExecutor:
-        # a fork server (a fresh, single-threaded process, started with THREAD_ENV) that
-        # has imported everything and loaded the kernels once (experiment/warm.py), so
-        # each worker is forked ready instead of importing and loading for ~2.5 s
-        ctx = multiprocessing.get_context("forkserver")
-        ctx.set_forkserver_preload(["homeokinesis.experiment.warm"])
-        return ProcessPoolExecutor(self.capacity, mp_context=ctx, initializer=_worker_init)
+        from homeokinesis.experiment import warm
+
+        if _can_fork():
+            warm.warm_up(self._rules, plots=self._plots)
+            ctx = multiprocessing.get_context("fork")
+        else:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["homeokinesis.experiment.warm"])
+            os.environ[warm.ENV] = warm.env_value(self._rules, plots=self._plots)
+        pool = ProcessPoolExecutor(self.capacity, mp_context=ctx, initializer=_worker_init)
+        # start every worker now (a forking pool starts them all at its first job), while
+        # this process runs no thread of its own yet (the progress display starts one)
+        pool.submit(os.getpid).result()
+        return pool
 
     def submit(self, job: Job) -> Any:
         try:
@@ -787,9 +831,9 @@ class _Ray:
         cpus = int(ray.cluster_resources().get("CPU", 1))
         # a given number is kept even above today's CPUs: an autoscaler may add nodes
         self.capacity = workers or max(1, cpus)
-        self._remote = ray.remote(
-            num_cpus=1, max_retries=0, runtime_env={"env_vars": dict(THREAD_ENV)}
-        )(run_point)
+        # no runtime_env: a task with one runs only on workers started for it, and the
+        # workers Ray has already started for this sweep would stay idle
+        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_single_threaded)
 
     def submit(self, job: Job) -> Any:
         return self._remote.remote(job)
@@ -1105,7 +1149,8 @@ def run_sweep(
     elif backend == "ray" or (workers or default_workers()) == 1 or len(todo) <= 1:
         runner = _Inline()
     else:
-        runner = _Pool(min(workers or default_workers(), len(todo)))
+        rules = {points[i].cfg.controller.rule for i in todo}
+        runner = _Pool(min(workers or default_workers(), len(todo)), rules=rules, plots=plots)
     command = tuple(sys.argv)
 
     def job(i: int) -> Job:
