@@ -14,6 +14,11 @@ timed, as a cluster is there before a sweep; its worker processes start, import 
 package and load the kernels within the timed part. The issue's target: 2 workers at
 least 1.8 times faster than 1 on a 2-core machine.
 
+``--ideal`` adds what no pool can beat on this machine: the same runs split in halves
+between two processes that have imported everything and finished a warm-up run before
+the clock starts (a 1-worker sweep each, in-process), timed from a common start to the
+later one's end. The sweep's 2-worker time against it is the pool's own cost.
+
 ``--cli`` times the whole command instead, ``homeokinesis sweep ... --quiet`` in a new
 process (local backend only): Python's start, the imports, the sweep's report page.
 
@@ -78,6 +83,38 @@ def measure_cli(workers: int, runs: int, steps: int, out: Path) -> float:
     return time.perf_counter() - t0
 
 
+def ideal_child(runs: str, steps: int, start: float, out: Path) -> None:
+    """One half of ``--ideal``: warm up, wait for ``start`` (time.time()), run, print
+    the time.time() of the end."""
+    run_sweep("snake", out / "warm", seeds=[0], steps=100, progress=False, report=False)
+    while time.time() < start:
+        time.sleep(0.005)
+    seeds = [int(s) for s in runs.split(",")]
+    run_sweep("snake", out / "runs", seeds=seeds, steps=steps, progress=False, report=False)
+    print(time.time())
+
+
+def measure_ideal(runs: int, steps: int, out: Path) -> float:
+    """Seconds for two warm processes to do half of the runs each (see ``--ideal``)."""
+    start = time.time() + 8.0  # both are warm by then (about 3 s on this machine)
+    halves = [list(range(runs))[k::2] for k in (0, 1)]
+    children = [
+        subprocess.Popen(
+            [
+                *(sys.executable, __file__, "--ideal-child", ",".join(map(str, half))),
+                *("--steps", str(steps), "--start", repr(start), "--out", str(out / str(k))),
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        for k, half in enumerate(halves)
+    ]
+    ends = [float(c.communicate()[0].split()[-1]) for c in children]
+    if any(c.returncode for c in children):
+        raise SystemExit("an --ideal half failed")
+    return max(ends) - start
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=8)
@@ -85,7 +122,14 @@ def main() -> None:
     parser.add_argument("--backend", action="append", choices=("local", "ray"))
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--cli", action="store_true", help="time the whole command")
+    parser.add_argument("--ideal", action="store_true", help="also two warm processes")
+    parser.add_argument("--ideal-child", help=argparse.SUPPRESS)
+    parser.add_argument("--start", type=float, help=argparse.SUPPRESS)
+    parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
     args = parser.parse_args()
+    if args.ideal_child:
+        ideal_child(args.ideal_child, args.steps, args.start, args.out)
+        return
     backends = ["local"] if args.cli else args.backend or ["local", "ray"]
     print(f"{os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
     what = "whole commands" if args.cli else "run_sweep in this process"
@@ -95,7 +139,10 @@ def main() -> None:
             run_sweep("snake", Path(tmp) / "warm", seeds=[0], steps=100, progress=False)
         for backend in backends:
             times: dict[int, list[float]] = {1: [], 2: []}
+            ideal: list[float] = []
             for k in range(args.repeat):
+                if args.ideal and backend == backends[0]:
+                    ideal.append(measure_ideal(args.runs, args.steps, Path(tmp) / f"ideal{k}"))
                 for w in (1, 2):
                     out = Path(tmp) / f"{backend}-w{w}-{k}"
                     seconds = (
@@ -104,17 +151,24 @@ def main() -> None:
                         else measure(backend, w, args.runs, args.steps, out)
                     )
                     times[w].append(seconds)
-                print(
-                    f"{backend:>5} #{k}: 1 worker {times[1][-1]:6.1f} s, "
-                    f"2 workers {times[2][-1]:6.1f} s, ratio {times[1][-1] / times[2][-1]:.2f}",
-                    flush=True,
-                )
+                one, two = times[1][-1], times[2][-1]
+                line = f"{backend:>5} #{k}: 1 worker {one:6.1f} s, 2 workers {two:6.1f} s"
+                line += f", ratio {one / two:.2f}"
+                if len(ideal) > k:
+                    line += f"; 2 warm processes {ideal[-1]:6.1f} s, ratio {one / ideal[-1]:.2f}"
+                print(line, flush=True)
             ratios = [a / b for a, b in zip(times[1], times[2], strict=True)]
             one, two = statistics.median(times[1]), statistics.median(times[2])
             print(
                 f"{backend:>5} median: 1 worker {one:6.1f} s, 2 workers {two:6.1f} s, "
                 f"ratio of medians {one / two:.2f}, median ratio {statistics.median(ratios):.2f}"
             )
+            if ideal:
+                best = [a / b for a, b in zip(times[1], ideal, strict=True)]
+                print(
+                    f"{'':>5}         2 warm processes {statistics.median(ideal):6.1f} s, "
+                    f"median ratio to 1 worker {statistics.median(best):.2f}"
+                )
     print(f"load average after: {os.getloadavg()}")
 
 
