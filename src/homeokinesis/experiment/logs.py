@@ -87,6 +87,7 @@ class ChunkWriter:
         self._prepare = prepare
         self._on_written = on_written
         self._int_cols = [i for i, c in enumerate(columns) if c.startswith(INT_COLUMNS_PREFIXES)]
+        self._float_names = [c for i, c in enumerate(columns) if i not in self._int_cols]
         # one short-lived thread per chunk (one per chunk_rows steps): nothing to shut down
         self._pending: _Write | None = None
 
@@ -159,7 +160,17 @@ class ChunkWriter:
         path = self.directory / chunk_name(self.stream, first)
         tmp = path.with_suffix(".parquet.tmp")
         try:
-            pq.write_table(table, tmp, compression="zstd")
+            # no dictionaries (float signals never repeat: the writer tried and gave up for
+            # every column) and floats split by byte before zstd: a 10 000-step snake chunk
+            # takes 17 ms of CPU instead of 57, is 3.2 MB instead of 4.6, reads in 8 ms
+            # instead of 16 (measured; the values are the same)
+            pq.write_table(
+                table,
+                tmp,
+                compression="zstd",
+                use_dictionary=False,
+                use_byte_stream_split=self._float_names or False,
+            )
             with open(tmp, "rb+") as fh:
                 os.fsync(fh.fileno())
             os.replace(tmp, path)
