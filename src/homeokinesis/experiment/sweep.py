@@ -742,9 +742,12 @@ class _Pool:
     """
 
     def __init__(self, workers: int, *, rules: Sequence[str] = (), plots: bool = False) -> None:
+        from homeokinesis.experiment import warm
+
         self.capacity = workers
         self._rules, self._plots = tuple(rules), plots
-        self._env = _environment(THREAD_ENV)
+        # a fork server started now or later (after a worker died) warms up as told
+        self._env = _environment({**THREAD_ENV, warm.ENV: warm.env_value(rules, plots=plots)})
         self._env.__enter__()
         self._before = {p.pid for p in multiprocessing.active_children()}
         self._pool = self._new_pool()
@@ -759,7 +762,6 @@ class _Pool:
         else:
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(["homeokinesis.experiment.warm"])
-            os.environ[warm.ENV] = warm.env_value(self._rules, plots=self._plots)
         pool = ProcessPoolExecutor(self.capacity, mp_context=ctx, initializer=_worker_init)
         # start every worker now (a forking pool starts them all at its first job), while
         # this process runs no thread of its own yet (the progress display starts one)
