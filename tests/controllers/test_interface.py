@@ -173,6 +173,9 @@ def test_a_batch_steps_like_its_members_alone(rule):
     B, n = 4, 3
     batch = Batched(rule, B, n, n, seed=7)
     singles = [batch.member(r) for r in range(B)]
+    # the rule's own step, cached on disk beside its kernel (fused.batch_step's closure,
+    # for other rules, is checked against single controllers in test_dep.py)
+    assert batch._run_kernel is type(singles[0]).batch_step
     rng = np.random.default_rng(0)
     for _ in range(120):
         X = rng.uniform(-1, 1, (B, n))
@@ -195,6 +198,7 @@ def test_a_threaded_batch_gives_the_same_bits(rule):
 
     a = Batched(rule, 8, 3, 3, seed=1)
     b = Batched(rule, 8, 3, 3, seed=1, threads=2)
+    assert b._run_kernel is type(a.member(0)).batch_step_threads
     rng = np.random.default_rng(3)
     for _ in range(60):
         X = rng.uniform(-1, 1, (8, 3))

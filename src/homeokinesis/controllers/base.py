@@ -200,6 +200,10 @@ class KernelController:
         rule: the registry name of the rule.
         config_class: the frozen settings dataclass.
         step_one: the compiled step.
+        wired_step, batch_step, batch_step_threads (optional): the rule's fused step
+            and its Batched steps (serial, threaded), compiled beside step_one so numba
+            caches them on disk; without them controllers/fused.py builds each once per
+            process.
         param_blocks: name -> shape function (n, m) -> shape, for :meth:`params`;
             each name is also a block of the layout.
         stats_block: name of the layout block holding the stats.

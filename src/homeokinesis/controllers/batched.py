@@ -85,7 +85,9 @@ class Batched:
         self._skip = bool(getattr(self.config, "skip_nonfinite", False))
         self._xshape = (batch, self.n_sensors)
         self._codes = np.zeros(batch, dtype=np.int64)
-        self._run_kernel = batch_step(type(first).step_one, threads > 1)
+        cls = type(first)
+        cached = getattr(cls, "batch_step_threads" if threads > 1 else "batch_step", None)
+        self._run_kernel = batch_step(cls.step_one, threads > 1) if cached is None else cached
 
     def params(self) -> dict[str, np.ndarray]:
         """Read-only views of every member's matrices: name -> (B, *shape)."""

@@ -51,6 +51,8 @@ def fused_step(step_one: Any) -> Any:
 def batch_step(step_one: Any, parallel: bool = False) -> Any:
     """The compiled ``run(buf, ist, par, X, Y, learn) -> (status, row)`` stepping B
     members of one rule: buf (B, size), ist (B, k), par (size,), X (B, n), Y (B, m).
+    Our rules define the same two functions beside their kernels (``batch_step``,
+    ``batch_step_threads``), where numba caches them; this closure is for other rules.
 
     Every row of X is checked before any member changes (unless the members skip
     non-finite input), so a rejected batch changes nothing; ``row`` names the first bad

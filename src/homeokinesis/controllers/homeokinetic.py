@@ -136,6 +136,8 @@ class Homeokinetic(KernelController):
     config_class = HomeokineticConfig
     step_one = K.step_one
     wired_step = K.wired_step
+    batch_step = K.batch_step
+    batch_step_threads = K.batch_step_threads
     param_blocks: ClassVar[dict[str, Any]] = {
         "C": lambda n, m: (m, n),
         "h": lambda n, m: (m,),

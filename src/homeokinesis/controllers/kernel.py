@@ -1027,3 +1027,48 @@ def wired_step(src, divisor, noise, x, x_noisy, buf, ist, par, y, dst, gain, lea
         for k in range(y.shape[0]):
             dst[k] = y[k] * gain
     return status
+
+
+@nb.njit(**_JIT)
+def batch_step(buf, ist, par, X, Y, learn, skip, codes):
+    """Batched's step of this rule (controllers/fused.py: batch_step): every row of X
+    checked first (unless non-finite input is skipped), then step_one for each member,
+    in order. Returns (status, first bad row or -1).
+
+    Defined here, beside step_one, to be cached on disk with it, as wired_step is: the
+    closure fused.batch_step builds is compiled anew in every process (2-5 s here, 7-15 s
+    threaded), and numba does not invalidate a cached function when one it calls in
+    another file changes, so each rule's kernel file has its own copy.
+    """
+    if not skip:
+        for r in range(X.shape[0]):
+            for i in range(X.shape[1]):
+                v = X[r, i]
+                if v - v != 0.0:  # NaN or +-Inf
+                    return NONFINITE_INPUT, r
+    for r in range(X.shape[0]):
+        codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    status = 0
+    for r in range(X.shape[0]):
+        if codes[r] != 0:
+            status = codes[r]
+    return status, -1
+
+
+@nb.njit(parallel=True, **_JIT)
+def batch_step_threads(buf, ist, par, X, Y, learn, skip, codes):
+    """:func:`batch_step` with the members spread over numba's threads (the same bits:
+    each member's arithmetic does not depend on the thread that runs it)."""
+    if not skip:
+        for r in range(X.shape[0]):
+            for i in range(X.shape[1]):
+                v = X[r, i]
+                if v - v != 0.0:  # NaN or +-Inf
+                    return NONFINITE_INPUT, r
+    for r in nb.prange(X.shape[0]):
+        codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    status = 0
+    for r in range(X.shape[0]):
+        if codes[r] != 0:
+            status = codes[r]
+    return status, -1

@@ -297,6 +297,8 @@ class DEP(KernelController):
     config_class = DEPConfig
     step_one = K.step_one
     wired_step = K.wired_step
+    batch_step = K.batch_step
+    batch_step_threads = K.batch_step_threads
     fixed_settings = frozenset(
         {"variant", "buffer_size", "init_feedback_strength", "init_model", "model"}
     )

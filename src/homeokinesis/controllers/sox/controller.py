@@ -158,6 +158,8 @@ class Sox(KernelController):
     config_class = SoxConfig
     step_one = K.step_one
     wired_step = K.wired_step
+    batch_step = K.batch_step
+    batch_step_threads = K.batch_step_threads
     param_blocks: ClassVar[dict[str, Any]] = {
         "C": lambda n, m: (m, n),
         "h": lambda n, m: (m,),
