@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -11,6 +14,7 @@ from homeokinesis.analysis.logs import (
     agent_matrix,
     agent_vectors,
     chunk_files,
+    read_chunk,
     read_meta,
     read_stream,
     stream_columns,
@@ -82,6 +86,46 @@ def test_missing_things_are_named(tmp_path, snake_run):
         read_stream(snake_run, "video")
     with pytest.raises(HomeokinesisError, match=r"signals-0000000000\.parquet.*snake9/x0"):
         read_stream(snake_run, "signals", ["snake9/x0"])
+
+
+def test_read_chunk_is_what_pyarrow_reads(tmp_path):
+    path = tmp_path / "c.parquet"
+    table = pa.table(
+        {
+            "step": pa.array(np.arange(7, dtype=np.int64)),
+            "x": pa.array(np.linspace(-1.0, 1.0, 7)),
+            "n": pa.array(np.arange(7, dtype=np.int32)),
+            "with_null": pa.array([1.0, None, 3.0, 4.0, 5.0, 6.0, 7.0]),
+        }
+    )
+    pq.write_table(table, path, row_group_size=3)  # three row groups: three chunks a column
+    got = read_chunk(path)
+    assert list(got) == table.column_names
+    for name in table.column_names:
+        want = pq.read_table(path).column(name).to_numpy()
+        assert got[name].dtype == want.dtype, name
+        np.testing.assert_array_equal(got[name], want)
+    assert list(read_chunk(path, ["x", "step"])) == ["x", "step"]
+    with pytest.raises(pa.ArrowInvalid, match=r"no column\(s\) \['y'\]"):
+        read_chunk(path, ["x", "y"])
+
+
+def test_a_run_and_its_metrics_import_neither_pandas_nor_pyarrow_dataset(tmp_path):
+    # both take 0.4-0.7 s at their import, in every process that writes or reads a log
+    pytest.importorskip("pandas")  # without it installed the test would say nothing
+    code = f"""
+import sys
+from pathlib import Path
+from homeokinesis.experiment.sweep import Job, plan, run_point
+point = plan("snake", seeds=[0], steps=300)[0]
+result = run_point(Job(point.cfg, point.name, {str(tmp_path)!r}, True, "", False, ()))
+assert result["status"] == "ok" and result["metrics"], result
+print(sorted(m for m in ("pandas", "pyarrow.dataset") if m in sys.modules))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[-2] == "[]"
+    assert (tmp_path / "seed0" / "metrics.json").exists()
 
 
 def test_agent_matrix_and_vectors(snake_run):

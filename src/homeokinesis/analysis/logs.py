@@ -141,6 +141,43 @@ def _unreadable(path: Path, entry: manifest.Entry | None, exc: Exception) -> Hom
     return HomeokinesisError(f"chunk {what} cannot be read, it is damaged: {reason}")
 
 
+def read_chunk(path: str | Path, columns: list[str] | None = None) -> dict[str, np.ndarray]:
+    """One Parquet file's ``columns`` (None: all), name -> (rows,) array, read-only.
+
+    Neither ``pq.read_table`` nor ``to_numpy``: the first goes through pyarrow.dataset,
+    whose import takes 0.4 s, and both import pandas where it is installed (0.3-0.7 s
+    more; measured on this machine) in every process that reads a log, e.g. each sweep
+    run's metrics. A log's columns are numbers without nulls: their buffers are viewed.
+
+    Raises:
+        pyarrow.ArrowInvalid: the file lacks one of ``columns`` (which
+            ``ParquetFile.read`` alone would leave out without a word).
+    """
+    with pq.ParquetFile(path) as f:
+        if columns is not None:
+            missing = [c for c in columns if c not in f.schema_arrow.names]
+            if missing:
+                raise pa.ArrowInvalid(f"no column(s) {missing} in {path}")
+        table = f.read(columns=columns)
+    return {name: _numbers(col) for name, col in zip(table.column_names, table.columns)}
+
+
+def _numbers(col: pa.ChunkedArray) -> np.ndarray:
+    """A numeric column as one numpy array (see :func:`read_chunk`)."""
+    parts = []
+    for chunk in col.chunks:
+        numeric = pa.types.is_floating(chunk.type) or pa.types.is_integer(chunk.type)
+        if not numeric or chunk.null_count:
+            parts.append(chunk.to_numpy(zero_copy_only=False))  # not a log's: the general way
+            continue
+        dtype = np.dtype(chunk.type.to_pandas_dtype())
+        data = chunk.buffers()[1]
+        parts.append(np.frombuffer(data, dtype, len(chunk), chunk.offset * dtype.itemsize))
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.zeros(0, np.dtype(col.type.to_pandas_dtype()))
+
+
 def stream_columns(run_dir: str | Path, stream: str) -> list[str]:
     """Column names of ``stream``, from the schema of its first chunk (no data is read)."""
     path, entry = _chunks(run_dir, stream, sha256=False)[0]
@@ -212,15 +249,15 @@ def read_stream(
         elif "step" not in names:
             raise HomeokinesisError(f"chunk {path} has no 'step' column")
         try:
-            table = pq.read_table(path, columns=wanted)
+            table = read_chunk(path, wanted)
         except (OSError, pa.ArrowException) as exc:
             raise _unreadable(path, entry, exc) from None
-        if parts and set(table.column_names) != set(parts):
+        if parts and set(table) != set(parts):
             raise HomeokinesisError(
                 f"chunk {path} has different columns from the chunks before it; "
                 f"pass columns=[...] to read a common subset"
             )
-        steps = table.column("step").to_numpy().astype(np.int64)
+        steps = table["step"].astype(np.int64)
         if len(steps) and (
             np.any(np.diff(steps) <= 0) or (last_step is not None and steps[0] <= last_step)
         ):
@@ -231,9 +268,8 @@ def read_stream(
             )
         if len(steps):
             last_step = int(steps[-1])
-        for name in table.column_names:
-            arr = steps if name == "step" else table.column(name).to_numpy()
-            parts.setdefault(name, []).append(arr)
+        for name, values in table.items():
+            parts.setdefault(name, []).append(steps if name == "step" else values)
     return {name: np.concatenate(arrs) for name, arrs in parts.items()}
 
 

@@ -977,9 +977,8 @@ def view_run(
     Returns:
         The recording's path (a file target), else None.
     """
-    import pyarrow.parquet as pq
 
-    from homeokinesis.analysis.logs import chunk_files, has_stream, read_meta
+    from homeokinesis.analysis.logs import chunk_files, has_stream, read_chunk, read_meta
     from homeokinesis.experiment.rundir import read_config
     from homeokinesis.experiment.runner import Simulation
 
@@ -1008,10 +1007,10 @@ def view_run(
     wanted = sorted({0, *(c for _, c in layout.scalars), *layout.qpos.tolist()})
     started = False
     for path in chunk_files(run_dir, "signals"):
-        table = pq.read_table(path, columns=[signal_columns[k] for k in wanted])
-        rows = np.zeros((table.num_rows, len(signal_columns)))
+        table = read_chunk(path, [signal_columns[k] for k in wanted])
+        rows = np.zeros((len(table[signal_columns[0]]), len(signal_columns)))
         for k in wanted:
-            rows[:, k] = table.column(signal_columns[k]).to_numpy()
+            rows[:, k] = table[signal_columns[k]]
         steps = rows[:, 0].astype(np.int64)
         if not started and len(steps):
             _apply_events(world, events, int(steps[0]))
@@ -1026,8 +1025,8 @@ def view_run(
                 sender.send_signals(rows[a:b])
     if has_stream(run_dir, "params"):
         for path in chunk_files(run_dir, "params"):
-            table = pq.read_table(path, columns=param_columns)
-            sender.send_params(np.stack([c.to_numpy() for c in table.columns], axis=1))
+            table = read_chunk(path, param_columns)
+            sender.send_params(np.stack([table[c] for c in param_columns], axis=1))
     stream.close()
     world.close()
     if target in ("spawn", "serve"):

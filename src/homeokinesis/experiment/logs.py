@@ -23,6 +23,15 @@ from homeokinesis.experiment.storage import WriteError, remove_quietly
 INT_COLUMNS_PREFIXES = ("step", "contacts/")
 
 
+def _column(values: np.ndarray) -> pa.Array:
+    """A contiguous 1-D float64 or int64 array as a pyarrow array without nulls, sharing
+    its memory. Not ``pa.array``: its first call imports pandas, where pandas is
+    installed, on the writer thread of every process's first chunk (0.5-0.7 s of CPU
+    on this machine, measured), and the chunk needs nothing of it."""
+    kind = pa.from_numpy_dtype(values.dtype)
+    return pa.Array.from_buffers(kind, len(values), [None, pa.py_buffer(values)], null_count=0)
+
+
 def chunk_name(stream: str, first_step: int) -> str:
     """File name of the chunk whose first row is control step ``first_step``."""
     return f"{stream}-{first_step:010d}.parquet"
@@ -154,7 +163,7 @@ class ChunkWriter:
         arrays = []
         for i in range(len(self.columns)):
             col = data[:, i]
-            arrays.append(pa.array(col.astype(np.int64) if i in self._int_cols else col.copy()))
+            arrays.append(_column(col.astype(np.int64) if i in self._int_cols else col.copy()))
         table = pa.Table.from_arrays(arrays, names=self.columns)
         first, last = int(data[0, 0]), int(data[-1, 0])
         path = self.directory / chunk_name(self.stream, first)

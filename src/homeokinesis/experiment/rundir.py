@@ -622,7 +622,7 @@ def _start_resume(plan: _Plan, steps: int | None) -> None:
 
 def _adopt(sim: Simulation) -> None:
     """List the kept files of a run written before manifests existed."""
-    import pyarrow.parquet as pq
+    from homeokinesis.analysis.logs import read_chunk
 
     run_dir = sim.run_dir
     found: dict[Path, dict] = {}
@@ -630,7 +630,7 @@ def _adopt(sim: Simulation) -> None:
         paths = sorted((run_dir / "timeseries").glob(f"{stream}-*.parquet"))
         starts = [int(p.name.split("-", 1)[1].split(".")[0]) for p in paths]
         for i, path in enumerate(paths):
-            logged = pq.read_table(path, columns=["step"]).column("step").to_numpy()
+            logged = read_chunk(path, ["step"])["step"]
             end = starts[i + 1] if i + 1 < len(paths) else sim.step
             facts = {"stream": stream, "rows": len(logged), "steps": [starts[i], end]}
             found[path] = {**facts, "logged": [int(logged[0]), int(logged[-1])]}

@@ -18,9 +18,8 @@ ENV = "HOMEOKINESIS_WARM_UP"
 
 
 def warm_up(rules: Iterable[str], *, plots: bool) -> None:
-    """Import what a run imports (pyarrow's own lazy imports included) and load every
-    ``rules``' compiled steps (from numba's on-disk cache, or compiled once here);
-    matplotlib too when the runs draw plots."""
+    """Import what a run imports and load every ``rules``' compiled steps (from numba's
+    on-disk cache, or compiled once here); matplotlib too when the runs draw plots."""
     import numpy as np
 
     import homeokinesis.analysis.metrics
@@ -31,11 +30,6 @@ def warm_up(rules: Iterable[str], *, plots: bool) -> None:
 
     if plots:
         import homeokinesis.analysis.plots  # noqa: F401
-    # pyarrow imports pandas, where it is installed, at its first array (0.7 s here, on
-    # the log writer's thread of a run's first chunk): once here, not in every worker
-    import pyarrow as pa
-
-    pa.array(np.zeros(1))
     for rule in sorted(set(rules)):
         ctrl = make_controller(rule, 2, 2, seed=0)
         k = ctrl.kernel()
