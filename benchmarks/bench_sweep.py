@@ -22,8 +22,9 @@ later one's end. The sweep's 2-worker time against it is the pool's own cost.
 ``--cli`` times the whole command instead, ``homeokinesis sweep ... --quiet`` in a new
 process (local backend only): Python's start, the imports, the sweep's report page.
 
-With ``--repeat R`` the 1- and 2-worker measurements alternate R times, so both see the
-same machine, and the medians and the median of the per-repeat ratios are printed. The
+With ``--repeat R`` the 1- and 2-worker measurements alternate R times (1, 2, then 2, 1,
+and so on), so both see the same machine, and the medians and the median of the
+per-repeat ratios are printed. The
 load average is printed before and after, since other processes on the machine slow the
 workers down.
 """
@@ -143,7 +144,9 @@ def main() -> None:
             for k in range(args.repeat):
                 if args.ideal and backend == backends[0]:
                     ideal.append(measure_ideal(args.runs, args.steps, Path(tmp) / f"ideal{k}"))
-                for w in (1, 2):
+                # 1, 2 then 2, 1: a machine that slows down or speeds up over the repeats
+                # favours neither
+                for w in (1, 2) if k % 2 == 0 else (2, 1):
                     out = Path(tmp) / f"{backend}-w{w}-{k}"
                     seconds = (
                         measure_cli(w, args.runs, args.steps, out)
