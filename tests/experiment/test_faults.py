@@ -417,7 +417,7 @@ def small_disk(where: Path, size: str):
 
 
 def test_a_really_full_disk_mid_run_then_freed(tmp_path, reference, capsys):
-    with small_disk(tmp_path / "disk", "6m") as disk:
+    with small_disk(tmp_path / "disk", "700k") as disk:  # the run needs about 1.1 MB
         out = disk / "run"
         settings = tmp_path / "small.toml"
         settings.write_text("chunk_steps = 300\ncheckpoint_every = 600\nparam_log_every = 10\n")

@@ -1,8 +1,10 @@
 """The runner: determinism, resume, killed runs, events, run directories."""
 
+import copy
 import dataclasses
 import json
 import os
+import pickle
 import signal
 import subprocess
 import sys
@@ -21,6 +23,7 @@ from homeokinesis.experiment import rundir
 from homeokinesis.experiment.config import Event, Placement, RunConfig, scenario
 from homeokinesis.experiment.rundir import load_config_file
 from homeokinesis.experiment.runner import Simulation, latest_checkpoint
+from homeokinesis.experiment.storage import ZSTD_MAGIC, load_pickle
 from homeokinesis.robots.world import Obstacle
 
 
@@ -72,6 +75,24 @@ def test_resume_equals_the_uninterrupted_run(tmp_path):
         assert np.array_equal(
             getattr(full.agents[0].controller, name), getattr(sim.agents[0].controller, name)
         )
+
+
+def test_checkpoints_hold_mjdata_compressed_and_plain_pickles_still_load(tmp_path):
+    part = run_to_end(small(steps=600), tmp_path / "part")
+    pkl = latest_checkpoint(part.run_dir) / "mjdata.pkl"
+    assert pkl.read_bytes()[:4] == ZSTD_MAGIC
+    assert pkl.stat().st_size < 200_000  # 1.57 MB as a plain pickle
+    plain = tmp_path / "plain.pkl"  # as earlier versions wrote it
+    plain.write_bytes(pickle.dumps(part.world.data))
+    model = part.world.model
+    for data in (load_pickle(pkl), load_pickle(plain)):
+        live = copy.deepcopy(part.world.data)
+        for _ in range(3):  # the same state, and the same next steps
+            for field in ("time", "qpos", "qvel", "act", "qacc_warmstart", "ctrl", "sensordata"):
+                assert np.array_equal(getattr(data, field), getattr(live, field)), field
+            mujoco.mj_step(model, data)
+            mujoco.mj_step(model, live)
+    assert live.time > part.world.data.time
 
 
 def test_resume_from_a_middle_checkpoint_rewrites_later_chunks(tmp_path):

@@ -2,7 +2,6 @@
 
 import json
 import os
-import pickle
 import signal
 import threading
 import time
@@ -16,6 +15,7 @@ import pytest
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError
 from homeokinesis.experiment.config import build_config
+from homeokinesis.experiment.storage import load_pickle
 from homeokinesis.experiment.sweep import (
     FIXED_COLUMNS,
     TABLE_NAME,
@@ -347,7 +347,7 @@ def _same_run_directory(a: Path, b: Path) -> None:
             with np.load(x) as p, np.load(y) as q:
                 assert sorted(p) == sorted(q) and all(np.array_equal(p[k], q[k]) for k in p)
         elif rel.suffix == ".pkl":  # MjData's pickle holds its scratch arena too
-            m, n = pickle.loads(x.read_bytes()), pickle.loads(y.read_bytes())
+            m, n = load_pickle(x), load_pickle(y)
             for field in ("time", "qpos", "qvel", "act", "ctrl", "qacc_warmstart"):
                 assert np.array_equal(getattr(m, field), getattr(n, field)), (rel, field)
         elif rel.name == "manifest.json":  # lists the hashes of the files above

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from homeokinesis.errors import ConfigError, HomeokinesisError, SensorError
+from homeokinesis.experiment.storage import dump_pickle, load_pickle
 from homeokinesis.robots.gym_env import MUJOCO_SENSORS, GymConfig, inspect_env, make_env
 from homeokinesis.worlds.base import AgentIO, World
 
@@ -282,8 +283,7 @@ class GymWorld(World):
             state["mjdata"] = unwrapped.data
         else:
             state["env"] = unwrapped
-        with open(folder / "env.pkl", "wb") as fh:
-            pickle.dump(state, fh)
+        dump_pickle(state, folder / "env.pkl")
 
     def load(self, folder: Path, step: int) -> None:
         import mujoco
@@ -295,8 +295,7 @@ class GymWorld(World):
                 f"{folder}: this run cannot be resumed: {facts.get('why')}; its logs up to "
                 f"step {step} are complete: start a new run to go on"
             )
-        with open(folder / "env.pkl", "rb") as fh:
-            state = pickle.load(fh)
+        state = load_pickle(folder / "env.pkl")
         unwrapped = self.env.unwrapped
         if self._mujoco:
             mujoco.mj_copyData(unwrapped.data, unwrapped.model, state["mjdata"])

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import pickle
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ import mujoco
 import numpy as np
 
 from homeokinesis.errors import HomeokinesisError
+from homeokinesis.experiment.storage import dump_pickle, load_pickle
 from homeokinesis.robots.base import Robot
 from homeokinesis.robots.world import Obstacle, build_world, model_xml
 from homeokinesis.worlds.base import AgentIO, World
@@ -195,12 +195,10 @@ class MujocoWorld(World):
 
     # ---- checkpoints -------------------------------------------------------------------
     def save(self, folder: Path) -> None:
-        with open(Path(folder) / "mjdata.pkl", "wb") as fh:
-            pickle.dump(self.data, fh)
+        dump_pickle(self.data, Path(folder) / "mjdata.pkl")
 
     def load(self, folder: Path, step: int) -> None:
-        with open(Path(folder) / "mjdata.pkl", "rb") as fh:
-            self.data = pickle.load(fh)
+        self.data = load_pickle(Path(folder) / "mjdata.pkl")
         for e in self.cfg.events:  # the model's changes are not in the data: replay them
             if e.step < step and e.kind in OBSTACLE_EVENTS:
                 self.apply_model_event(e)
