@@ -1,7 +1,7 @@
 """Seconds to the first compiled step in a fresh process, and Batched's own step against
 the closure fused.batch_step builds for rules without one.
 
-Run: .venv/bin/python benchmarks/bench_startup.py [--repeats 3] [--speed]
+Run: .venv/bin/python benchmarks/bench_startup.py [--repeats 3] [--speed | --run]
 
 For each rule: a new Python process imports homeokinesis, builds a controller (or a
 ``Batched`` of 8 members at n = 3, serial or ``threads=2``) and times its first step,
@@ -10,6 +10,13 @@ cache is cold: run twice to see both). Medians of ``--repeats`` processes. ``--s
 also times 200 batched steps of 256 members at n = 5 with the rule's own cached
 ``batch_step`` and with the closure, alternating 7 times in this process, and checks that
 both give the same bits.
+
+``--run`` times instead what a fresh worker of a sweep pays that a warm one does not (a
+Ray task's worker, a fork server): a new process imports the sweep module, then does
+two runs of a sweep (2 000 snake steps each, with metrics and the run's page, as
+``homeokinesis sweep`` runs each); it prints the import, the first and the second run,
+and whether pandas or pyarrow.dataset got imported. Compare trees side by side with
+``PYTHONPATH=OTHER/src``.
 """
 
 from __future__ import annotations
@@ -35,6 +42,39 @@ t = time.perf_counter()
 c.step(x)
 print(time.perf_counter() - t)
 """
+
+
+_RUN_CHILD = """
+import sys, tempfile, time
+t0 = time.perf_counter()
+from homeokinesis.experiment.sweep import Job, plan, run_point
+t1 = time.perf_counter()
+times = []
+with tempfile.TemporaryDirectory() as tmp:
+    for p in plan("snake", seeds=[0, 1], steps=2000):
+        t = time.perf_counter()
+        assert run_point(Job(p.cfg, p.name, tmp, True, "", False, ()))["status"] == "ok"
+        times.append(time.perf_counter() - t)
+heavy = int("pandas" in sys.modules), int("pyarrow.dataset" in sys.modules)
+print(t1 - t0, *times, *heavy)
+"""
+
+
+def fresh_runs(repeats: int) -> None:
+    """Import, first and second run of a sweep in fresh processes, medians."""
+    rows = []
+    for _ in range(repeats):
+        out = subprocess.run(
+            [sys.executable, "-c", _RUN_CHILD], check=True, capture_output=True, text=True
+        )
+        rows.append([float(v) for v in out.stdout.split()[-5:]])
+    imp, first, second = (statistics.median(r[k] for r in rows) for k in range(3))
+    print(
+        f"fresh process, median of {repeats}: import {imp:.2f} s, first run {first:.2f} s, "
+        f"second run {second:.2f} s (2 000 snake steps each); first run's extra "
+        f"{first - second:.2f} s; pandas imported: {bool(rows[0][3])}, pyarrow.dataset: "
+        f"{bool(rows[0][4])}"
+    )
 
 
 def first_step(rule: str, kind: str) -> float:
@@ -77,7 +117,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--speed", action="store_true")
+    parser.add_argument("--run", action="store_true", help="a fresh sweep worker's runs")
     args = parser.parse_args()
+    if args.run:
+        fresh_runs(args.repeats)
+        return
     print("first step in a fresh process, median of", args.repeats)
     for rule in RULES:
         cells = []
