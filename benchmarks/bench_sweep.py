@@ -1,7 +1,7 @@
 """Wall time of a sweep with 1 and 2 workers, on the local and the Ray backend.
 
 Run: .venv/bin/python benchmarks/bench_sweep.py [--runs 8] [--steps 20000] [--backend B]
-[--repeat 3] [--cli]
+[--repeat 3] [--ideal] [--outside] [--cli]
 
 Each measurement is one :func:`homeokinesis.experiment.sweep.run_sweep` of the default
 snake over ``--runs`` seeds into a fresh folder, as ``homeokinesis sweep snake --seeds
@@ -18,6 +18,10 @@ least 1.8 times faster than 1 on a 2-core machine.
 between two processes that have imported everything and finished a warm-up run before
 the clock starts (a 1-worker sweep each, in-process), timed from a common start to the
 later one's end. The sweep's 2-worker time against it is the pool's own cost.
+
+``--outside`` also prints, for each 1-worker measurement, its time outside the runs
+(the sum of the rows' ``wall_time_s`` taken from the whole) and how much longer its first
+run took than the others' median: a Ray worker's start, imports and first loads.
 
 ``--cli`` times the whole command instead, ``homeokinesis sweep ... --quiet`` in a new
 process (local backend only): Python's start, the imports, the sweep's report page.
@@ -43,8 +47,11 @@ from pathlib import Path
 from homeokinesis.experiment.sweep import run_sweep
 
 
-def measure(backend: str, workers: int, runs: int, steps: int, out: Path) -> float:
-    """Seconds for ``runs`` snake runs of ``steps`` steps with ``workers`` at a time."""
+def measure(
+    backend: str, workers: int, runs: int, steps: int, out: Path, *, outside: bool = False
+) -> float:
+    """Seconds for ``runs`` snake runs of ``steps`` steps with ``workers`` at a time;
+    with ``outside``, print the time outside the runs (see ``--outside``)."""
     ray = None
     if backend == "ray":
         import ray
@@ -69,6 +76,16 @@ def measure(backend: str, workers: int, runs: int, steps: int, out: Path) -> flo
     statuses = {r["status"] for r in result.rows}
     if statuses != {"ok"}:
         raise SystemExit(f"{backend} with {workers} workers: runs ended {statuses}")
+    if workers == 1 and outside:
+        # a sweep's own cost beside its runs: starting workers, imports, first loads
+        inside = sum(r["wall_time_s"] for r in result.rows)
+        first = result.rows[0]["wall_time_s"]
+        rest = statistics.median(r["wall_time_s"] for r in result.rows[1:])
+        print(
+            f"{backend:>5}    1 worker: {seconds - inside:.2f} s outside the runs, first run "
+            f"{first - rest:+.2f} s against the others' median",
+            flush=True,
+        )
     return seconds
 
 
@@ -124,6 +141,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--cli", action="store_true", help="time the whole command")
     parser.add_argument("--ideal", action="store_true", help="also two warm processes")
+    parser.add_argument(
+        "--outside", action="store_true", help="also the 1-worker sweep's time outside its runs"
+    )
     parser.add_argument("--ideal-child", help=argparse.SUPPRESS)
     parser.add_argument("--start", type=float, help=argparse.SUPPRESS)
     parser.add_argument("--out", type=Path, help=argparse.SUPPRESS)
@@ -151,7 +171,7 @@ def main() -> None:
                     seconds = (
                         measure_cli(w, args.runs, args.steps, out)
                         if args.cli
-                        else measure(backend, w, args.runs, args.steps, out)
+                        else measure(backend, w, args.runs, args.steps, out, outside=args.outside)
                     )
                     times[w].append(seconds)
                 one, two = times[1][-1], times[2][-1]
