@@ -700,6 +700,9 @@ def _sweep_figure(setting: str, runs: list[SweepRun], metrics: list[str]) -> byt
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(setting, fontsize=8)
         ax.tick_params(labelsize=8)
+        # at most 4 intervals an axis: ticks are most of the time to draw (1.0 s -> 0.6 s
+        # for 12 panels, measured), and a small panel needs no more
+        ax.locator_params(nbins=4)
         ax.grid(alpha=0.3)
         if k == 0 and pts:
             ax.legend(fontsize=7)
