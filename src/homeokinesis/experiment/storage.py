@@ -126,12 +126,10 @@ def load_pickle(path: Path) -> Any:
     """What :func:`dump_pickle` wrote into ``path``, or a plain pickle (earlier versions)."""
     import pyarrow as pa
 
-    with open(path, "rb") as fh:
-        compressed = fh.read(4) == ZSTD_MAGIC
-        if not compressed:
-            fh.seek(0)
-            return pickle.load(fh)
-    with pa.CompressedInputStream(str(path), "zstd") as f:
+    data = Path(path).read_bytes()
+    if data[:4] != ZSTD_MAGIC:
+        return pickle.loads(data)
+    with pa.CompressedInputStream(pa.BufferReader(data), "zstd") as f:
         return pickle.loads(f.read())
 
 
