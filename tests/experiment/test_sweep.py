@@ -3,6 +3,8 @@
 import json
 import os
 import signal
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -11,6 +13,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError
@@ -21,6 +25,7 @@ from homeokinesis.experiment.sweep import (
     TABLE_NAME,
     THREAD_ENV,
     Progress,
+    _plain_array,
     flat_metrics,
     parse_grid_arg,
     parse_seeds,
@@ -169,6 +174,51 @@ def test_the_table_is_rewritten_atomically_and_keeps_column_types(tmp_path):
     assert table.schema.field("s").type == pa.string()  # no common type: TOML text
     assert read_table(tmp_path)[1]["error"] == "E: x"
     assert [p.name for p in tmp_path.iterdir()] == [TABLE_NAME]  # no temporary left
+
+
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**64), max_value=2**64),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(),
+)
+
+
+@settings(max_examples=300, deadline=None, database=None)
+@given(st.one_of(st.lists(scalars, max_size=8), st.lists(st.one_of(st.none(), st.text()))))
+def test_a_plain_column_is_what_pa_array_makes(values):
+    got = _plain_array(values)
+    try:
+        want = pa.array(values)
+    except (pa.ArrowException, TypeError, ValueError, OverflowError):
+        assert got is None  # pa.array's refusal is write_table's cue for TOML text
+        return
+    if got is None:  # not plain (e.g. bools and ints): write_table hands it to pa.array
+        assert len({type(v) for v in values} - {type(None)}) > 1
+        return
+    got.validate(full=True)
+    assert got.type == want.type
+    # NaN != NaN: compare the texts of the values
+    assert [repr(v) for v in got.to_pylist()] == [repr(v) for v in want.to_pylist()]
+
+
+def test_a_sweep_imports_neither_pandas_nor_pyarrow_dataset(tmp_path):
+    # 0.3-0.5 s and 0.4 s at their import, in the sweep's process, where --workers 1 runs
+    pytest.importorskip("pandas")  # without it installed the test would say nothing
+    code = f"""
+import sys
+from homeokinesis.experiment.sweep import run_sweep
+for seeds in ([0], [0, 1]):  # the second reads the table of the first (a resume)
+    result = run_sweep("snake", {str(tmp_path)!r}, seeds=seeds, steps=200, progress=False,
+                       report=False)
+assert [r["status"] for r in result.rows] == ["ok", "ok"], result.rows
+print(sorted(m for m in ("pandas", "pyarrow.dataset") if m in sys.modules))
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split("\n")[-2] == "[]"
+    assert len(read_table(tmp_path)) == 2
 
 
 def test_progress_prints_plain_lines_in_a_pipe(capsys):

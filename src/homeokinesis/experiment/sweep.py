@@ -167,6 +167,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from homeokinesis.config import to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment.config import RunConfig, build_config
@@ -641,7 +643,8 @@ def read_table(out: Path) -> list[dict[str, Any]]:
     if not path.exists():
         return []
     try:
-        return pq.read_table(path).to_pylist()
+        # not pq.read_table: it goes through pyarrow.dataset (0.4 s to import)
+        return pq.ParquetFile(path).read().to_pylist()
     except Exception as exc:
         raise HomeokinesisError(f"cannot read the sweep table {path}: {exc}") from None
 
@@ -661,15 +664,70 @@ def write_table(out: Path, rows: Sequence[Mapping[str, Any]], keys: Sequence[str
     arrays = []
     for c in columns:
         values = [r.get(c) for r in rows]
-        try:
-            arrays.append(pa.array(values))
-        except (pa.ArrowException, TypeError, ValueError, OverflowError):
-            arrays.append(pa.array([None if v is None else _text(v) for v in values], pa.string()))
+        array = _plain_array(values)
+        if array is None:
+            try:
+                array = pa.array(values)
+            except (pa.ArrowException, TypeError, ValueError, OverflowError):
+                texts = [None if v is None else _text(v) for v in values]
+                array = _plain_array(texts)
+                if array is None:
+                    array = pa.array(texts, pa.string())
+        arrays.append(array)
     path = Path(out) / TABLE_NAME
     tmp = path.with_name(f".{TABLE_NAME}.tmp")
     pq.write_table(pa.table(arrays, names=columns), tmp)
     os.replace(tmp, path)
     return path
+
+
+def _plain_array(values: Sequence[Any]) -> Any:
+    """``pa.array(values)`` for a column of None and one plain Python type (bool, int,
+    float, or int and float, or str), built from buffers; None for any other column.
+
+    Not ``pa.array`` itself: its first call imports pandas where pandas is installed
+    (0.3-0.5 s of CPU, measured) in the sweep's process, whose runs (``--workers 1``)
+    wait for it, and nothing of pandas is needed here. Any column this does not take
+    (lists, numpy scalars, ints out of range, bools mixed with numbers) goes to
+    ``pa.array`` as before, so the table's types are those ``pa.array`` gives.
+    """
+    import pyarrow as pa
+
+    n = len(values)
+    valid = np.fromiter((v is not None for v in values), bool, n)
+    present = [v for v in values if v is not None]
+    kinds = {type(v) for v in present}
+    nulls = n - len(present)
+    bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
+
+    def dense(dtype: Any) -> np.ndarray:
+        out = np.zeros(n, dtype)
+        out[valid] = present
+        return out
+
+    if not kinds:
+        return pa.nulls(n)
+    if kinds == {bool}:
+        data = pa.py_buffer(np.packbits(dense(bool), bitorder="little"))
+        return pa.Array.from_buffers(pa.bool_(), n, [bitmap, data], null_count=nulls)
+    if kinds == {int} and all(-(2**63) <= v < 2**63 for v in present):
+        data = pa.py_buffer(dense(np.int64))
+        return pa.Array.from_buffers(pa.int64(), n, [bitmap, data], null_count=nulls)
+    # pa.array refuses an int a double cannot hold exactly: such a column goes there
+    if kinds <= {int, float} and all(type(v) is float or abs(v) <= 2**53 for v in present):
+        data = pa.py_buffer(dense(np.float64))
+        return pa.Array.from_buffers(pa.float64(), n, [bitmap, data], null_count=nulls)
+    if kinds == {str}:
+        encoded = [v.encode() for v in present]
+        lengths = np.zeros(n, np.int64)
+        lengths[valid] = [len(b) for b in encoded]
+        offsets = np.concatenate(([0], np.cumsum(lengths)))
+        if offsets[-1] >= 2**31:
+            return None
+        data = pa.py_buffer(b"".join(encoded))
+        offsets32 = pa.py_buffer(offsets.astype(np.int32))
+        return pa.Array.from_buffers(pa.string(), n, [bitmap, offsets32, data], null_count=nulls)
+    return None
 
 
 def _text(value: Any) -> str:
