@@ -119,13 +119,33 @@ def test_hull_of_square_and_growth():
     assert [g["area"] for g in growth] == pytest.approx([0.0, 2.0, 4.0])
 
 
-def test_hull_matches_scipy_on_a_random_walk():
-    spatial = pytest.importorskip("scipy.spatial")
+def assert_is_hull_of(hull: np.ndarray, points: np.ndarray) -> None:
+    """What makes a polygon the convex hull of a point set: its vertices are points of the
+    set, it turns left at every vertex (convex, counter-clockwise, no vertex on an edge),
+    and no point lies to the right of any edge. The smallest convex set holding the
+    points is then that polygon."""
+    assert len(hull) >= 3
+    assert {tuple(v) for v in hull} <= {tuple(q) for q in points}
+    start, edge = hull, np.roll(hull, -1, axis=0) - hull
+    turn = (
+        edge[:, 0] * np.roll(edge, -1, axis=0)[:, 1] - edge[:, 1] * np.roll(edge, -1, axis=0)[:, 0]
+    )
+    assert (turn > 0).all()
+    rel = points[None, :, :] - start[:, None, :]  # (K, N, 2)
+    side = edge[:, None, 0] * rel[..., 1] - edge[:, None, 1] * rel[..., 0]
+    scale = np.abs(points).max() ** 2
+    assert side.min() >= -1e-12 * scale
+
+
+def test_hull_is_the_convex_hull_of_a_random_walk_and_a_cloud():
     rng = np.random.default_rng(1)
     walk = np.cumsum(rng.normal(size=(20000, 2)), axis=0)
-    assert hull_area(walk) == pytest.approx(spatial.ConvexHull(walk).volume, rel=1e-12)
-    pts = rng.uniform(-1, 1, size=(5000, 2))
-    assert hull_area(pts) == pytest.approx(spatial.ConvexHull(pts).volume, rel=1e-12)
+    cloud = rng.uniform(-1, 1, size=(5000, 2))
+    grid = np.array([[x, y] for x in range(5) for y in range(5)], float)  # collinear rows
+    for pts in (walk, cloud, grid):
+        hull = convex_hull(pts)
+        assert_is_hull_of(hull, pts)
+    assert len(convex_hull(grid)) == 4 and hull_area(grid) == 16.0
 
 
 def test_entanglement_and_unknown_robot(multi_run):
