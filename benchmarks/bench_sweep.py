@@ -1,7 +1,7 @@
 """Wall time of a sweep with 1 and 2 workers, on the local and the Ray backend.
 
 Run: .venv/bin/python benchmarks/bench_sweep.py [--runs 8] [--steps 20000] [--backend B]
-[--repeat 3] [--ideal] [--outside] [--cli]
+[--repeat 3] [--ideal] [--spin] [--outside] [--cli]
 
 Each measurement is one :func:`homeokinesis.experiment.sweep.run_sweep` of the default
 snake over ``--runs`` seeds into a fresh folder, as ``homeokinesis sweep snake --seeds
@@ -18,6 +18,12 @@ least 1.8 times faster than 1 on a 2-core machine.
 between two processes that have imported everything and finished a warm-up run before
 the clock starts (a 1-worker sweep each, in-process), timed from a common start to the
 later one's end. The sweep's 2-worker time against it is the pool's own cost.
+
+``--spin`` adds what this machine gives two processes that share nothing: a loop of
+pure-Python integer arithmetic (it stays in the core's caches, does no I/O and uses
+nothing of this package) alone, twice at once, then alone again, each repeat. 2 x alone
+/ at once is the machine's own 2-process scaling at that moment: no sweep's ratio can
+be expected above it.
 
 ``--outside`` also prints, for each 1-worker measurement, its time outside the runs
 (the sum of the rows' ``wall_time_s`` taken from the whole) and how much longer its first
@@ -133,6 +139,30 @@ def measure_ideal(runs: int, steps: int, out: Path) -> float:
     return max(ends) - start
 
 
+SPIN = """import time
+t = time.perf_counter()
+x = 0
+for i in range({n}):
+    x += i * i
+print(time.perf_counter() - t)
+"""
+
+
+def measure_spin(iterations: int = 20_000_000) -> tuple[float, float]:
+    """Seconds of the ``--spin`` loop alone (the mean of one before and one after), and
+    of the later of two run at once between them."""
+
+    def start() -> subprocess.Popen:
+        code = SPIN.format(n=iterations)
+        return subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+
+    before = float(start().communicate()[0])
+    both = [start(), start()]
+    at_once = max(float(c.communicate()[0]) for c in both)
+    after = float(start().communicate()[0])
+    return (before + after) / 2, at_once
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=8)
@@ -141,6 +171,7 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1)
     parser.add_argument("--cli", action="store_true", help="time the whole command")
     parser.add_argument("--ideal", action="store_true", help="also two warm processes")
+    parser.add_argument("--spin", action="store_true", help="also the machine's own scaling")
     parser.add_argument(
         "--outside", action="store_true", help="also the 1-worker sweep's time outside its runs"
     )
@@ -161,7 +192,16 @@ def main() -> None:
         for backend in backends:
             times: dict[int, list[float]] = {1: [], 2: []}
             ideal: list[float] = []
+            spin: list[float] = []
             for k in range(args.repeat):
+                if args.spin and backend == backends[0]:
+                    alone, both = measure_spin()
+                    spin.append(2 * alone / both)
+                    print(
+                        f"machine #{k}: a pure-Python loop alone {alone:.2f} s, two at once "
+                        f"{both:.2f} s: 2-process scaling {spin[-1]:.2f}",
+                        flush=True,
+                    )
                 if args.ideal and backend == backends[0]:
                     ideal.append(measure_ideal(args.runs, args.steps, Path(tmp) / f"ideal{k}"))
                 # 1, 2 then 2, 1: a machine that slows down or speeds up over the repeats
@@ -192,6 +232,8 @@ def main() -> None:
                     f"{'':>5}         2 warm processes {statistics.median(ideal):6.1f} s, "
                     f"median ratio to 1 worker {statistics.median(best):.2f}"
                 )
+            if spin:
+                print(f"machine: median 2-process scaling {statistics.median(spin):.2f}")
     print(f"load average after: {os.getloadavg()}")
 
 
