@@ -165,6 +165,8 @@ def test_the_table_is_rewritten_atomically_and_keeps_column_types(tmp_path):
     rows = [
         {"run": "a", "k": 0.1, "seed": 0, "status": "ok", "m": 3, "s": 1.5},
         {"run": "b", "k": 0.2, "seed": 1, "status": "failed", "error": "E: x", "s": "text"},
+        # an error naming a file whose name is not UTF-8 (os.fsdecode's surrogate escape)
+        {"run": "c", "k": 0.3, "seed": 2, "status": "failed", "error": "E: /a/\udcff"},
     ]
     write_table(tmp_path, rows, ["k"])
     table = pq.read_table(tmp_path / TABLE_NAME)
@@ -172,7 +174,7 @@ def test_the_table_is_rewritten_atomically_and_keeps_column_types(tmp_path):
     assert table.column_names[2 : 2 + len(FIXED_COLUMNS)] == list(FIXED_COLUMNS)
     assert table.schema.field("seed").type == pa.int64()
     assert table.schema.field("s").type == pa.string()  # no common type: TOML text
-    assert read_table(tmp_path)[1]["error"] == "E: x"
+    assert [r["error"] for r in read_table(tmp_path)] == [None, "E: x", "E: /a/\\udcff"]
     assert [p.name for p in tmp_path.iterdir()] == [TABLE_NAME]  # no temporary left
 
 
@@ -182,6 +184,7 @@ scalars = st.one_of(
     st.integers(min_value=-(2**64), max_value=2**64),
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(),
+    st.text(st.characters(codec=None, categories=["Cs"]), min_size=1),  # lone surrogates
 )
 
 

@@ -718,7 +718,10 @@ def _plain_array(values: Sequence[Any]) -> Any:
         data = pa.py_buffer(dense(np.float64))
         return pa.Array.from_buffers(pa.float64(), n, [bitmap, data], null_count=nulls)
     if kinds == {str}:
-        encoded = [v.encode() for v in present]
+        try:
+            encoded = [v.encode() for v in present]
+        except UnicodeEncodeError:  # a lone surrogate: pa.array says what it makes of it
+            return None
         lengths = np.zeros(n, np.int64)
         lengths[valid] = [len(b) for b in encoded]
         offsets = np.concatenate(([0], np.cumsum(lengths)))
@@ -731,7 +734,11 @@ def _plain_array(values: Sequence[Any]) -> Any:
 
 
 def _text(value: Any) -> str:
-    return value if isinstance(value, str) else toml_literal(value)
+    """A value as the TOML text a column of mixed types holds; a str as it is, but for
+    what UTF-8 cannot hold (a lone surrogate, e.g. from a file name that is not UTF-8 in
+    an error message), written as its escape."""
+    text = value if isinstance(value, str) else toml_literal(value)
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 def _row(point: Point, result: Mapping[str, Any]) -> dict[str, Any]:
