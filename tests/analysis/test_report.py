@@ -17,6 +17,7 @@ import io
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -449,11 +450,18 @@ def _headless_chromium(exe: str) -> Iterator[_DevTools]:
     """Start headless Chromium with a fresh profile; yield its browser DevTools connection."""
     from websockets.sync.client import connect
 
-    with tempfile.TemporaryDirectory() as profile:
+    # a helper of Chromium that outlives even the end of its group (one that left it)
+    # must not fail the test by writing into the profile while it is removed
+    with tempfile.TemporaryDirectory(ignore_cleanup_errors=True) as profile:
         flags = ["--headless=new", "--disable-gpu", "--no-sandbox", "--no-first-run"]
         flags += ["--no-default-browser-check", "--disable-extensions", "--mute-audio"]
         flags += [f"--user-data-dir={profile}", "--remote-debugging-port=0", "about:blank"]
-        proc = subprocess.Popen([exe, *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(
+            [exe, *flags],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,  # its own process group, with its helpers
+        )
         try:
             port_file = Path(profile) / "DevToolsActivePort"  # the port, then the path
             deadline = time.monotonic() + 60
@@ -466,12 +474,24 @@ def _headless_chromium(exe: str) -> Iterator[_DevTools]:
             with connect(url, max_size=None, open_timeout=30) as ws:
                 yield _DevTools(ws)
         finally:
-            proc.terminate()
+            _end_group(proc)
+
+
+def _end_group(proc: subprocess.Popen) -> None:
+    """End Chromium and its helpers (renderers, crashpad), which outlive a terminated
+    main process and may go on writing into the profile: SIGTERM to the process group,
+    SIGKILL after 10 s, until none of the group is left."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        deadline = time.monotonic() + 10
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        while time.monotonic() < deadline:
+            proc.poll()  # reaps the main process; its helpers are reaped by init
             try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+                os.killpg(proc.pid, 0)
+            except ProcessLookupError:
+                return
+            time.sleep(0.05)
 
 
 #: Evaluated in the page once it has loaded: waits for the video's metadata (or its error)
