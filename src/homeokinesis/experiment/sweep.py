@@ -694,15 +694,20 @@ def _plain_array(values: Sequence[Any]) -> Any:
     import pyarrow as pa
 
     n = len(values)
-    valid = np.fromiter((v is not None for v in values), bool, n)
-    present = [v for v in values if v is not None]
-    kinds = {type(v) for v in present}
-    nulls = n - len(present)
+    values = list(values)
+    kinds = set(map(type, values))
+    nulls = values.count(None) if type(None) in kinds else 0
+    kinds.discard(type(None))
+    present = [v for v in values if v is not None] if nulls else values
+    valid = np.fromiter((v is not None for v in values), bool, n) if nulls else None
     bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
 
     def dense(dtype: Any) -> np.ndarray:
+        packed = np.array(present, dtype)  # OverflowError for an int out of range
+        if not nulls:
+            return packed
         out = np.zeros(n, dtype)
-        out[valid] = present
+        out[valid] = packed
         return out
 
     if not kinds:
@@ -710,11 +715,16 @@ def _plain_array(values: Sequence[Any]) -> Any:
     if kinds == {bool}:
         data = pa.py_buffer(np.packbits(dense(bool), bitorder="little"))
         return pa.Array.from_buffers(pa.bool_(), n, [bitmap, data], null_count=nulls)
-    if kinds == {int} and all(-(2**63) <= v < 2**63 for v in present):
-        data = pa.py_buffer(dense(np.int64))
+    if kinds == {int}:
+        try:
+            data = pa.py_buffer(dense(np.int64))
+        except OverflowError:  # pa.array says what it makes of it
+            return None
         return pa.Array.from_buffers(pa.int64(), n, [bitmap, data], null_count=nulls)
     # pa.array refuses an int a double cannot hold exactly: such a column goes there
-    if kinds <= {int, float} and all(type(v) is float or abs(v) <= 2**53 for v in present):
+    if kinds == {float} or (
+        kinds == {int, float} and all(abs(v) <= 2**53 for v in present if type(v) is int)
+    ):
         data = pa.py_buffer(dense(np.float64))
         return pa.Array.from_buffers(pa.float64(), n, [bitmap, data], null_count=nulls)
     if kinds == {str}:
@@ -722,9 +732,11 @@ def _plain_array(values: Sequence[Any]) -> Any:
             encoded = [v.encode() for v in present]
         except UnicodeEncodeError:  # a lone surrogate: pa.array says what it makes of it
             return None
-        lengths = np.zeros(n, np.int64)
-        lengths[valid] = [len(b) for b in encoded]
-        offsets = np.concatenate(([0], np.cumsum(lengths)))
+        lengths = np.zeros(n + 1, np.int64)
+        lengths[1:][valid if nulls else slice(None)] = np.fromiter(
+            map(len, encoded), np.int64, len(encoded)
+        )
+        offsets = np.cumsum(lengths)
         if offsets[-1] >= 2**31:
             return None
         data = pa.py_buffer(b"".join(encoded))
