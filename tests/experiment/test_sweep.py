@@ -185,6 +185,7 @@ scalars = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),
     st.text(),
     st.text(st.characters(codec=None, categories=["Cs"]), min_size=1),  # lone surrogates
+    st.lists(st.floats(allow_nan=False), max_size=2),  # not plain: pa.array's
 )
 
 
@@ -197,8 +198,9 @@ def test_a_plain_column_is_what_pa_array_makes(values):
     except (pa.ArrowException, TypeError, ValueError, OverflowError):
         assert got is None  # pa.array's refusal is write_table's cue for TOML text
         return
-    if got is None:  # not plain (e.g. bools and ints): write_table hands it to pa.array
-        assert len({type(v) for v in values} - {type(None)}) > 1
+    if got is None:  # not plain (bools and ints, lists): write_table hands it to pa.array
+        kinds = {type(v) for v in values} - {type(None)}
+        assert len(kinds) > 1 or not kinds <= {bool, int, float, str}
         return
     got.validate(full=True)
     assert got.type == want.type

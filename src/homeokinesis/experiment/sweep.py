@@ -696,8 +696,12 @@ def _plain_array(values: Sequence[Any]) -> Any:
     n = len(values)
     values = list(values)
     kinds = set(map(type, values))
-    nulls = values.count(None) if type(None) in kinds else 0
+    has_none = type(None) in kinds
     kinds.discard(type(None))
+    if not kinds <= {bool, int, float, str}:
+        return None
+    # counted by ==, safe for these types (not for e.g. a numpy array)
+    nulls = values.count(None) if has_none else 0
     present = [v for v in values if v is not None] if nulls else values
     valid = np.fromiter((v is not None for v in values), bool, n) if nulls else None
     bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
