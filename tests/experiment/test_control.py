@@ -3,8 +3,11 @@ between two steps and recorded as an event, so a re-run replays it (issue 10).""
 
 from __future__ import annotations
 
+import fcntl
+import os
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -12,6 +15,7 @@ import pytest
 
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.cli import main
+from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment import control, rundir
 
 
@@ -72,6 +76,29 @@ def test_set_refuses_when_no_run_is_going_on(tmp_path, capsys):
     assert main(["set", str(out), "controller.eps_c=0.05"]) == 2
     err = capsys.readouterr().err
     assert "no run is going on" in err and len(err.strip().splitlines()) == 1
+
+
+def test_set_waits_for_the_config_of_a_run_that_is_starting(tmp_path):
+    # a starting run holds its lock a moment before it writes config.toml: a request in
+    # that moment waits for it instead of calling the run's config.toml removed
+    out = tmp_path / "r"
+    assert main(["run", "snake", "--steps", "100", "--out", str(out), "--quiet"]) == 0
+    config = (out / "config.toml").read_bytes()
+    (out / "config.toml").unlink()
+    fd = os.open(out / control.LOCK_NAME, os.O_RDWR)
+    fcntl.flock(fd, fcntl.LOCK_EX)  # as the starting run does
+    assert control.run_is_going_on(out)
+    late = threading.Timer(0.3, (out / "config.toml").write_bytes, [config])
+    late.start()
+    try:
+        # read and checked, then sent: refused since nothing answers in the time left
+        with pytest.raises(HomeokinesisError, match="did not take the change"):
+            control.request(out, "controller.eps_c", "0.05", timeout=1.5)
+        assert (out / "config.toml").read_bytes() == config
+    finally:
+        late.join()
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
 
 
 @pytest.mark.parametrize(

@@ -80,6 +80,12 @@ def request(
     from homeokinesis.experiment.rundir import read_config
 
     run_dir = Path(run_dir)
+    deadline = time.monotonic() + timeout
+    # a run that is starting holds its lock a moment before its config.toml is written
+    while not (run_dir / "config.toml").exists() and time.monotonic() < deadline:
+        if not run_is_going_on(run_dir):
+            break
+        time.sleep(0.02)
     cfg = read_config(run_dir)
     _event(cfg, key, parse_value(value_text), agent, 0)  # refuse before sending
     if not run_is_going_on(run_dir):
@@ -94,7 +100,6 @@ def request(
     tmp.write_text(json.dumps({"key": key, "value": value_text, "agent": agent}))
     os.replace(tmp, folder / f"request-{name}.json")
     reply = folder / f"reply-{name}.json"
-    deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if reply.exists():
             answer = json.loads(reply.read_text())
