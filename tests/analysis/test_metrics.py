@@ -120,21 +120,21 @@ def test_hull_of_square_and_growth():
 
 
 def assert_is_hull_of(hull: np.ndarray, points: np.ndarray) -> None:
-    """What makes a polygon the convex hull of a point set: its vertices are points of the
-    set, it turns left at every vertex (convex, counter-clockwise, no vertex on an edge),
-    and no point lies to the right of any edge. The smallest convex set holding the
-    points is then that polygon."""
+    """What makes a polygon the convex hull of a point set: its vertices are distinct
+    points of the set, it turns left at every vertex, and no point lies to the right of
+    any edge. Each edge is then an edge of the hull, counter-clockwise, and distinct
+    vertices go round it once."""
     assert len(hull) >= 3
+    assert len({tuple(v) for v in hull}) == len(hull)  # once round, not twice
     assert {tuple(v) for v in hull} <= {tuple(q) for q in points}
     start, edge = hull, np.roll(hull, -1, axis=0) - hull
-    turn = (
-        edge[:, 0] * np.roll(edge, -1, axis=0)[:, 1] - edge[:, 1] * np.roll(edge, -1, axis=0)[:, 0]
-    )
-    assert (turn > 0).all()
+    after = np.roll(edge, -1, axis=0)
+    assert (edge[:, 0] * after[:, 1] - edge[:, 1] * after[:, 0] > 0).all()
     rel = points[None, :, :] - start[:, None, :]  # (K, N, 2)
     side = edge[:, None, 0] * rel[..., 1] - edge[:, None, 1] * rel[..., 0]
-    scale = np.abs(points).max() ** 2
-    assert side.min() >= -1e-12 * scale
+    # rounding of a cross product of differences: a few eps x |p| x the points' extent
+    tol = 64 * np.finfo(float).eps * np.abs(points).max() * np.ptp(points, axis=0).max()
+    assert side.min() >= -tol
 
 
 def test_hull_is_the_convex_hull_of_a_random_walk_and_a_cloud():
