@@ -101,6 +101,26 @@ def test_set_waits_for_the_config_of_a_run_that_is_starting(tmp_path):
         os.close(fd)
 
 
+def test_set_reads_the_answer_of_a_run_that_answered_and_ended(tmp_path, monkeypatch):
+    out = tmp_path / "r"
+    assert main(["run", "snake", "--steps", "100", "--out", str(out), "--quiet"]) == 0
+    looks = []
+
+    def going_on(run_dir):
+        # going on when the request is sent; at the next look it has answered and ended
+        looks.append(run_dir)
+        if len(looks) == 1:
+            return True
+        (request,) = (out / control.CONTROL_DIR).glob("request-*.json")
+        reply = request.with_name(request.name.replace("request-", "reply-"))
+        reply.write_text('{"ok": true, "step": 5000}')
+        return False
+
+    monkeypatch.setattr(control, "run_is_going_on", going_on)
+    assert control.request(out, "controller.eps_c", "0.05", timeout=5) == 5000
+    assert len(looks) == 2
+
+
 @pytest.mark.parametrize(
     ("setting", "match"),
     [

@@ -102,12 +102,11 @@ def request(
     reply = folder / f"reply-{name}.json"
     while time.monotonic() < deadline:
         if reply.exists():
-            answer = json.loads(reply.read_text())
-            reply.unlink()
-            if not answer.get("ok"):
-                raise ConfigError(answer.get("error") or "the run refused the change")
-            return int(answer["step"])
+            return _answer_of(reply)
         if not run_is_going_on(run_dir):
+            # it may have answered and ended between the two looks
+            if reply.exists():
+                return _answer_of(reply)
             break
         time.sleep(0.05)
     (folder / f"request-{name}.json").unlink(missing_ok=True)
@@ -115,6 +114,15 @@ def request(
         f"the run in {run_dir} did not take the change (it looks every 1000 control "
         "steps; it may have ended)"
     )
+
+
+def _answer_of(reply: Path) -> int:
+    """The step of a run's reply (removed once read); ConfigError if it refused."""
+    answer = json.loads(reply.read_text())
+    reply.unlink()
+    if not answer.get("ok"):
+        raise ConfigError(answer.get("error") or "the run refused the change")
+    return int(answer["step"])
 
 
 class ControlListener:
