@@ -155,7 +155,8 @@ def read_chunk(path: str | Path, columns: list[str] | None = None) -> dict[str, 
     """
     with pq.ParquetFile(path) as f:
         if columns is not None:
-            missing = [c for c in columns if c not in f.schema_arrow.names]
+            names = set(f.schema_arrow.names)  # schema_arrow is rebuilt at each access
+            missing = [c for c in columns if c not in names]
             if missing:
                 raise pa.ArrowInvalid(f"no column(s) {missing} in {path}")
         table = f.read(columns=columns)
