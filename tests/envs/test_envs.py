@@ -3,6 +3,7 @@
 import dataclasses
 import re
 import warnings
+from pathlib import Path
 
 import gymnasium
 import mujoco
@@ -169,7 +170,10 @@ def test_settings_and_config_keywords():
     assert env.observation_space.shape == (3,)
     cfg = scenario("stamper-free")
     env = make(config=cfg, settings={"world.timestep": 0.005}).unwrapped
-    assert env.model.opt.timestep == 0.005 and env._substeps == 2
+    assert env.model.opt.timestep == 0.005 and env.config.substeps == 2
+    env.reset()
+    env.step(np.zeros(2))  # one control step of 10 ms: two physics steps
+    assert env.data.time == pytest.approx(0.010, abs=1e-12)
     with pytest.raises(ConfigError, match="max_forse"):
         make(settings={"snake.max_forse": 80})
     with pytest.raises(ConfigError, match="scripted events"):
@@ -231,6 +235,7 @@ def runner_steps(cfg, steps):
 
 
 NO_SENSOR_NOISE = {"wiring.sensor_noise.kind": "none"}
+HALF_CHEETAH = str(Path(gymnasium.__file__).parent / "envs/mujoco/assets/half_cheetah.xml")
 MOTOR_NOISE_ONLY = {**NO_SENSOR_NOISE, "wiring.motor_noise.kind": "white-uniform"}
 
 
@@ -246,6 +251,8 @@ MOTOR_NOISE_ONLY = {**NO_SENSOR_NOISE, "wiring.motor_noise.kind": "white-uniform
         ("snake-cage", MOTOR_NOISE_ONLY),
         ("stamper-free", MOTOR_NOISE_ONLY),
         ("snake", {}),  # the run's own sensor noise: the runner's x are the clean sensors
+        # any body of a MuJoCo world: a model file of another project, wired by its joints
+        (HALF_CHEETAH, MOTOR_NOISE_ONLY),
     ],
 )
 def test_the_env_is_the_runners_physics_bit_for_bit(name, wiring):
@@ -254,7 +261,7 @@ def test_the_env_is_the_runners_physics_bit_for_bit(name, wiring):
     for key, value in wiring.items():
         cfg = replace_path(cfg, key, value)
     sim_x, sim_y = runner_steps(cfg, steps)
-    env = make(henvs_id(name), config=cfg).unwrapped
+    env = henvs.HomeokinesisEnv(config=cfg)
     obs, _ = env.reset(seed=123)
     # the controllers and their wiring, seeded as the runner seeds them
     seeds = run_seeds(cfg)
@@ -279,8 +286,17 @@ def test_the_env_is_the_runners_physics_bit_for_bit(name, wiring):
     assert np.ptp(sim_x, axis=0).max() > (1e-2 if moving else 0.0)  # the sensors changed
 
 
-def henvs_id(name):
-    return next(k for k, v in henvs.ENV_IDS.items() if v == name)
+def test_a_model_files_body_names_its_channels_and_other_worlds_are_refused():
+    env = henvs.HomeokinesisEnv(HALF_CHEETAH)
+    assert env.sensor_names[:2] == ("body0/bthigh", "body0/bshin")  # joint velocities
+    assert env.motor_names[:2] == ("body0/bthigh", "body0/bshin")
+    assert env.observation_space.shape == (6,)
+    assert np.all(np.isinf(env.observation_space.low))
+    obs, info = env.reset()
+    assert obs.shape == (6,) and "body0/root_x" in info
+    # a Gymnasium env's own world is not ours to wrap: one line that says what to do
+    with pytest.raises(ConfigError, match="robot 'gym'.*gymnasium.make"):
+        henvs.HomeokinesisEnv("gym:Swimmer-v5")
 
 
 def test_render_frames_from_the_tracking_camera():

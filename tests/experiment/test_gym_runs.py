@@ -56,6 +56,7 @@ def test_a_mujoco_env_runs_with_resets_rewards_and_the_model_files_wiring(tmp_pa
     assert agent["robot"] == "gym" and agent["n_motors"] == 8 and agent["n_sensors"] == 8
     assert agent["characterization"]["sensors"] == "joint_velocity"
     assert agent["channel_names"][0] == "hip_4"  # the env's own actuator names
+    assert agent["sensor_names"][:2] == ["hip_4", "ankle_4"]  # their joints' velocities
     assert meta["control_interval"] == pytest.approx(0.05)  # the env's dt
     assert "<mujoco" in (out / "model.xml").read_text()
     sig = read_stream(out, "signals")
@@ -92,6 +93,7 @@ def test_kwargs_reach_gymnasium_make_and_observation_sensors_pick_indices(tmp_pa
     assert m["episode_length_mean"] == 50.0 and m["episodes"] == 6
     meta = json.loads((out / "meta.json").read_text())
     assert meta["agents"][0]["n_sensors"] == 2
+    assert meta["agents"][0]["sensor_names"] == ["obs2", "obs0"]  # by observation index
     sig = read_stream(out, "signals", ["agent0/x0", "agent0/x1"])
     # index 2 is the angular velocity, bounded +-8: scaled onto [-1, 1]
     assert np.abs(sig["agent0/x0"]).max() <= 1.0 and np.abs(sig["agent0/x1"]).max() <= 1.0

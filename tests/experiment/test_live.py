@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from homeokinesis.analysis.logs import read_stream
+from homeokinesis.analysis.logs import read_meta, read_stream
 from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment import rundir
 from homeokinesis.experiment.config import Event, build_config
@@ -21,8 +21,10 @@ pytest.importorskip(
 
 from homeokinesis.experiment.live import (  # noqa: E402 (after the skips)
     MATRIX_EVERY,
+    AgentColumns,
     Columns,
     attach_live,
+    column_layout,
     connect_help,
     view_run,
 )
@@ -165,6 +167,32 @@ def test_replay_has_the_same_entities_as_the_live_stream(run):
     replay = {c for c in run["replay"].column_names if c != "log_time"}
     assert live == replay
     assert run["replay_path"] == run["run_dir"] / "run.rrd"
+
+
+def test_sensors_and_motors_are_named_by_their_own_channels(tmp_path):
+    """The stamper's sensors are its IR values, its motors the pole's servos: each series
+    is named by its own channel, live (from the robot) and replayed (from meta.json)."""
+    cfg = build_config("stamper-free", steps=20)
+    sim = rundir.create(cfg, tmp_path / "run")
+    sim.run(cfg.steps)
+    meta = read_meta(tmp_path / "run")
+    agent = meta["agents"][0]
+    assert agent["sensor_names"] == ["ir_left", "ir_right"]
+    assert agent["channel_names"] == ["pole_x", "pole_y"]
+    columns = AgentColumns(
+        "stamper0",
+        2,
+        2,
+        channel_names=tuple(agent["channel_names"]),
+        sensor_names=tuple(agent["sensor_names"]),
+    )
+    names = column_layout(meta["signal_columns"], meta["param_columns"], [columns]).names
+    assert names["stamper0/sensors/x0"] == ["x0 ir_left"]
+    assert names["stamper0/motors/y1"] == ["y1 pole_y"]
+    # a run directory of before sensor_names: the sensors by number, the motors named
+    old = dataclasses.replace(columns, sensor_names=())
+    names = column_layout(meta["signal_columns"], meta["param_columns"], [old]).names
+    assert "stamper0/sensors/x0" not in names and names["stamper0/motors/y0"] == ["y0 pole_x"]
 
 
 def test_tensor_columns_match_reruns_own_conversion():

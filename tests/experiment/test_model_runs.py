@@ -66,6 +66,7 @@ def test_the_cli_writes_a_run_directory_for_a_model_file(tmp_path, capsys):
     meta = json.loads((out / "meta.json").read_text())
     agent = meta["agents"][0]
     assert agent["robot"] == "model" and agent["channel_names"][0] == "bthigh"
+    assert agent["sensor_names"][:2] == ["bthigh", "bshin"]  # their joint velocities
     assert [j["name"] for j in agent["characterization"]["joints"]][:2] == ["bthigh", "bshin"]
     assert "body0/root_x" in meta["signal_columns"]
     metrics = json.loads((out / "metrics.json").read_text())

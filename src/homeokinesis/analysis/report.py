@@ -378,13 +378,14 @@ def _provenance_html(meta: dict | None) -> str:
     out = [_table(("item", "value"), rows)]
     agents = meta.get("agents") or []
     if agents:
-        head = ("prefix", "robot", "sensors", "motors", "channels")
+        head = ("prefix", "robot", "sensors", "motors", "sensor channels", "motor channels")
         body = [
             (
                 a.get("prefix", ""),
                 a.get("robot", ""),
                 a.get("n_sensors", ""),
                 a.get("n_motors", ""),
+                ", ".join(map(str, a.get("sensor_names") or [])),
                 ", ".join(map(str, a.get("channel_names") or [])),
             )
             for a in agents

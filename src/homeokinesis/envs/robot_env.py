@@ -37,11 +37,9 @@ from gymnasium import spaces
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment.config import RunConfig, set_setting
 from homeokinesis.experiment.config import scenario as scenario_config
-from homeokinesis.experiment.runner import make_robot
 from homeokinesis.robots.base import Robot
-from homeokinesis.robots.snake import Snake
-from homeokinesis.robots.stamper import Stamper
-from homeokinesis.robots.world import build_world
+from homeokinesis.robots.registry import robot_entry
+from homeokinesis.worlds.mujoco import MujocoWorld
 
 REWARDS = ("none", "forward")
 """``reward`` choices: "none" (always 0.0) or "forward" (see :class:`HomeokinesisEnv`)."""
@@ -52,32 +50,29 @@ class ActionError(HomeokinesisError, ValueError):
 
 
 def sensor_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """The natural bounds ``(low, high)``, each ``(n_sensors,)``, of a robot's sensor values.
+    """The natural bounds ``(low, high)``, each ``(n_sensors,)``, of a robot's sensor values:
+    the robot's own (:meth:`homeokinesis.robots.base.Robot.sensor_bounds`).
 
     * snake: -inf..inf. Velocity sensors (``qdot / max_speed``) exceed 1 whenever a
-      joint moves faster than the servo's top speed (whipped by the body, thrown by a
-      contact); angle sensors (``q / joint_range``) overshoot the soft joint limits by
-      up to about 13 % (see ``robots.snake``). No finite bound holds for sure.
-    * stamper: 0..1, the range of the IR characteristic (0 at and beyond ``ir_range``,
-      1 touching). The upper bound is the characteristic's value at distance 0, which
-      can be 1 plus one rounding unit for some ``ir_range``; the characteristic falls
-      monotonically with the distance, so no reading is above it.
+      joint moves faster than the servo's top speed; angle sensors (``q / joint_range``)
+      overshoot the soft joint limits by up to about 13 %. No finite bound holds for sure.
+    * stamper: 0..1, the range of the IR characteristic (its value at distance 0 where
+      that is 1 plus one rounding unit).
+    * a model file's body: -inf..inf.
     """
-    n = robot.n_sensors
-    if isinstance(robot, Stamper):
-        return np.zeros(n), np.full(n, max(1.0, float(robot.ir_value(0.0))))
-    return np.full(n, -np.inf), np.full(n, np.inf)
+    return robot.sensor_bounds()
 
 
 def sensor_names(robot: Robot) -> tuple[str, ...]:
-    """Names of a robot's sensor channels, prefixed: ``snake0/j0_pitch``, ``stamper0/ir_left``."""
-    if isinstance(robot, Snake):
-        local = robot.joint_names
-    elif isinstance(robot, Stamper):
-        local = ("ir_left", "ir_right")
-    else:  # a robot class added later: its channels by number
-        local = tuple(f"x{i}" for i in range(robot.n_sensors))
-    return tuple(f"{robot.prefix}/{name}" for name in local)
+    """Names of a robot's sensor channels, prefixed: ``snake0/j0_pitch``, ``stamper0/ir_left``,
+    a model file's ``body0/hip_1``."""
+    return tuple(f"{robot.prefix}/{name}" for name in robot.sensor_names)
+
+
+def _mujoco_robots() -> str:
+    from homeokinesis.robots.registry import robots
+
+    return ", ".join(name for name, e in robots().items() if e.make_body is not None)
 
 
 def motor_names(robot: Robot) -> tuple[str, ...]:
@@ -90,7 +85,8 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Args:
         scenario: the scenario whose config is used ("snake", "snake-cage",
-            "stamper-free", ...), unless ``config`` is given.
+            "stamper-free", ..., or an MJCF file's path: any body of a MuJoCo world),
+            unless ``config`` is given.
         config: a whole :class:`RunConfig` to use instead of the scenario's.
         settings: dotted settings applied to the config with
             :func:`homeokinesis.experiment.config.set_setting`, e.g. ``{"snake.max_force": 80,
@@ -184,10 +180,22 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         self.width, self.height = int(width), int(height)
         self.metadata = {**type(self).metadata, "render_fps": round(1.0 / cfg.control_interval)}
 
-        self.robots: list[Robot] = [make_robot(cfg, i) for i in range(len(cfg.agents))]
-        self.mj_spec, self.model = build_world(self.robots, cfg.world)
-        self.data = mujoco.MjData(self.model)
-        self._substeps = cfg.substeps
+        entry = robot_entry(cfg.robot)
+        # the runner's own world: the same robots, model, physics and contact counts
+        world = entry.world(cfg) if entry.make_body is not None else None
+        if not isinstance(world, MujocoWorld):  # gym:ENV-ID: its world is the env itself
+            if world is not None:
+                world.close()
+            raise ConfigError(
+                f"scenario {cfg.scenario!r} is of robot {cfg.robot!r}, whose world is no MuJoCo "
+                f"world of bodies; the env takes the robots {_mujoco_robots()} (a Gymnasium "
+                "env is made with gymnasium.make itself)"
+            )
+        self.world = world
+        self.robots: list[Robot] = self.world.robots
+        self.mj_spec, self.model, self.data = self.world.spec, self.world.model, self.world.data
+        self._io = [self.world.io(i, fuse=False)[:2] for i in range(len(self.robots))]
+        self._advance = self.world.stepper()
 
         self.sensor_slices: list[slice] = []
         self.motor_slices: list[slice] = []
@@ -212,13 +220,8 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_keys = [
             [f"{r.prefix}/{name}" for name in r.observable_names] for r in self.robots
         ]
-        self._pairs = [
-            (a, b) for a in range(len(self.robots)) for b in range(a + 1, len(self.robots))
-        ]
-        self._geom_owner = np.full(self.model.ngeom, -1, dtype=np.int64)
-        for i, r in enumerate(self.robots):
-            for body in r.segment_body_ids:
-                self._geom_owner[self.model.geom_bodyid == body] = i
+        self._contact_names = self.world.contact_columns
+        self._contacts = np.zeros(len(self._contact_names))
         self._renderer: mujoco.Renderer | None = None
         self._camera: str | int = (
             "track"
@@ -239,8 +242,8 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _observation(self) -> np.ndarray:
         obs = np.empty(self.observation_space.shape)
-        for r, sl in zip(self.robots, self.sensor_slices):
-            r.read_sensors(self.data, obs[sl])
+        for (read, _), sl in zip(self._io, self.sensor_slices):
+            read(obs[sl])
         return obs
 
     def _info(self) -> dict[str, float]:
@@ -249,14 +252,9 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         for r, buf, keys in zip(self.robots, self._obs_buf, self._obs_keys):
             r.observe(self.data, buf)
             info.update(zip(keys, buf.tolist()))
-        if self._pairs:
-            ncon = self.data.ncon
-            own = self._geom_owner[self.data.contact.geom[:ncon]]
-            for a, b in self._pairs:
-                count = np.count_nonzero(
-                    ((own[:, 0] == a) & (own[:, 1] == b)) | ((own[:, 0] == b) & (own[:, 1] == a))
-                )
-                info[f"contacts/{self.robots[a].prefix}-{self.robots[b].prefix}"] = float(count)
+        if self._contact_names:
+            self.world.count_contacts(self._contacts)
+            info.update(zip(self._contact_names, self._contacts.tolist()))
         return info
 
     def _check_action(self, action: Any) -> np.ndarray:
@@ -297,9 +295,9 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         """Motors ``action`` for one control step: ``config.substeps`` physics steps."""
         y = self._check_action(action)
         data = self.data
-        for r, sl in zip(self.robots, self.motor_slices):
-            r.write_motors(data, y[sl])
-        mujoco.mj_step(self.model, data, nstep=self._substeps)
+        for (_, write), sl in zip(self._io, self.motor_slices):
+            write(y[sl])
+        self._advance()  # config.substeps physics steps
         obs = self._observation()
         # after mj_step the kinematics describe the state one physics step back; the
         # observables, the reward and the picture are of the state reached. (The next
@@ -344,4 +342,5 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self.world.close()
         super().close()

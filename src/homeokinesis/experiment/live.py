@@ -107,7 +107,8 @@ class AgentColumns:
     n_sensors: int
     n_motors: int
     observable_names: tuple[str, ...] = ()
-    channel_names: tuple[str, ...] = ()
+    channel_names: tuple[str, ...] = ()  # the motors'
+    sensor_names: tuple[str, ...] = ()
 
 
 @dataclass
@@ -143,12 +144,15 @@ def column_layout(
     index = {c: k for k, c in enumerate(signal_columns)}
     for a in agents:
         p = a.prefix
-        for kind, letter, n in (("sensors", "x", a.n_sensors), ("motors", "y", a.n_motors)):
+        for kind, letter, n, names in (
+            ("sensors", "x", a.n_sensors, a.sensor_names),
+            ("motors", "y", a.n_motors, a.channel_names),
+        ):
             for i in range(n):
                 path = f"{p}/{kind}/{letter}{i}"
                 out.scalars.append((path, index[f"{p}/{letter}{i}"]))
-                if len(a.channel_names) == n:
-                    out.names[path] = [f"{letter}{i} {a.channel_names[i]}"]
+                if len(names) == n:
+                    out.names[path] = [f"{letter}{i} {names[i]}"]
         own = {f"{p}/x{i}" for i in range(a.n_sensors)} | {f"{p}/y{i}" for i in range(a.n_motors)}
         own |= {f"{p}/{o}" for o in a.observable_names}
         for c in signal_columns:
@@ -902,7 +906,8 @@ def attach_live(
             n_sensors=a.robot.n_sensors,
             n_motors=a.robot.n_motors,
             observable_names=tuple(a.robot.observable_names),
-            channel_names=tuple(getattr(a.robot, "joint_names", ())),
+            channel_names=tuple(a.robot.joint_names),
+            sensor_names=tuple(a.robot.sensor_names),
         )
         for a in sim.agents
     ]
@@ -993,6 +998,7 @@ def view_run(
             n_motors=int(a["n_motors"]),
             observable_names=tuple(a.get("observable_names", ())),
             channel_names=tuple(a.get("channel_names", ())),
+            sensor_names=tuple(a.get("sensor_names", ())),  # none in runs before 2026-12
         )
         for a in meta.get("agents", [])
     ]

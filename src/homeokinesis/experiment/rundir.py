@@ -154,6 +154,7 @@ def _meta(cfg: RunConfig, sim: Simulation) -> dict[str, Any]:
                 "n_sensors": a.robot.n_sensors,
                 "n_motors": a.robot.n_motors,
                 "channel_names": list(a.robot.joint_names),
+                "sensor_names": list(a.robot.sensor_names),
                 "observable_names": list(a.robot.observable_names),
                 # e.g. the stamper's free-swing eigenfrequencies (controller off)
                 "characterization": sim.world.characterize(i),

@@ -23,7 +23,7 @@ class Robot(ABC):
         n_sensors: length of the sensor vector given to the controller.
         n_motors: length of the motor vector the controller returns.
         observable_names: names of the robot observables logged each step.
-        joint_names: names of the sensorimotor channels, in order.
+        joint_names: names of the motor channels, in motor order.
         segment_body_ids: ids of the robot's bodies (set by :meth:`bind`).
     """
 
@@ -59,6 +59,17 @@ class Robot(ABC):
         (src view, divisor, dst view, gain), so the runner can fuse a step into one
         compiled call. None (the default): use read_sensors and write_motors."""
         return None
+
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """Names of the sensor channels, without the prefix, in sensor order (default:
+        by number, ``x0``, ``x1``, ... as the run's log columns are named)."""
+        return tuple(f"x{i}" for i in range(self.n_sensors))
+
+    def sensor_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)``, each ``(n_sensors,)``: bounds no sensor value leaves (default
+        -inf..inf: no finite bound is known)."""
+        return np.full(self.n_sensors, -np.inf), np.full(self.n_sensors, np.inf)
 
     def centre(self, data: mujoco.MjData) -> np.ndarray:
         """The point a scripted move places, (3,) world coordinates, m (default: the mean

@@ -806,6 +806,11 @@ class ModelFile(Robot):
     def _name(self, local: str) -> str:
         return f"{self.prefix}/{local}"
 
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """The channels' labels, e.g. ``hip_1`` or ``touch[0]`` (see :func:`inspect_model`)."""
+        return tuple(s.name for s in self.info.sensors)
+
     def attach(self, spec: mujoco.MjSpec) -> None:
         """Attach the model file to ``spec`` under a frame at ``start_pos``, ``start_yaw``."""
         cfg = self.config

@@ -286,6 +286,18 @@ class Snake(Robot):
     def _name(self, local: str) -> str:
         return f"{self.prefix}/{local}"
 
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """One channel per hinge, named as the hinge (its velocity or angle)."""
+        return self.joint_names
+
+    def sensor_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """-inf..inf: no finite bound holds for sure. Velocity sensors (``qdot /
+        max_speed``) exceed 1 whenever a joint moves faster than the servo's top speed
+        (whipped by the body, thrown by a contact); angle sensors (``q / joint_range``)
+        overshoot the soft joint limits by up to about 13 % (see the module docstring)."""
+        return super().sensor_bounds()
+
     def attach(self, spec: mujoco.MjSpec) -> None:
         """Add the segments, hinges, servos and joint sensors to ``spec``.
 

@@ -525,6 +525,19 @@ class Stamper(Robot):
         out[0] = self._ir(_mj_ray(model, data, self._origin_l, self._dir_l, None, 1, trunk, None))
         out[1] = self._ir(_mj_ray(model, data, self._origin_r, self._dir_r, None, 1, trunk, None))
 
+    @property
+    def sensor_names(self) -> tuple[str, ...]:
+        """The two IR values, left then right."""
+        return ("ir_left", "ir_right")
+
+    def sensor_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """0..1, the range of the IR characteristic (0 at and beyond ``ir_range``, 1
+        touching). The upper bound is the characteristic's value at distance 0, which can
+        be 1 plus one rounding unit for some ``ir_range``; the characteristic falls
+        monotonically with the distance, so no reading is above it."""
+        n = self.n_sensors
+        return np.zeros(n), np.full(n, max(1.0, float(self.ir_value(0.0))))
+
     def ir_value(self, d: float | np.ndarray) -> np.ndarray:
         """IR value(s) in [0, 1] of ray length(s) ``d`` (m), as :meth:`read_sensors` gives."""
         d = np.asarray(d, dtype=float)

@@ -28,7 +28,8 @@ class Body(Protocol):
     Attributes:
         prefix: the agent's name; its log columns are ``{prefix}/...``.
         n_sensors, n_motors: lengths of its sensor and motor vectors.
-        joint_names: names of its sensorimotor channels, in motor order.
+        joint_names: names of its motor channels, in motor order.
+        sensor_names: names of its sensor channels, in sensor order.
         observable_names: names of what is logged of it each step.
         n_raw_observables: how many leading observables the world writes per step (the
             rest are derived per log chunk by :meth:`complete_observables`).
@@ -38,6 +39,7 @@ class Body(Protocol):
     n_sensors: int
     n_motors: int
     joint_names: tuple[str, ...]
+    sensor_names: tuple[str, ...]
     observable_names: tuple[str, ...]
 
     @property

@@ -32,11 +32,18 @@ class GymBody:
     observable_names = ("reward", "reset", "episode")
     n_raw_observables = 3
 
-    def __init__(self, prefix: str, n_sensors: int, n_motors: int, names: tuple[str, ...]):
+    def __init__(
+        self,
+        prefix: str,
+        n_motors: int,
+        names: tuple[str, ...],
+        sensor_names: tuple[str, ...],
+    ) -> None:
         self.prefix = prefix
-        self.n_sensors = n_sensors
+        self.n_sensors = len(sensor_names)
         self.n_motors = n_motors
         self.joint_names = names
+        self.sensor_names = sensor_names
 
     def complete_observables(self, block: np.ndarray) -> None:
         return  # nothing derived
@@ -92,8 +99,14 @@ class GymWorld(World):
         self._scaled = np.flatnonzero(scaled)
         self._centre = (low[scaled] + high[scaled]) / 2
         self._half = (high[scaled] - low[scaled]) / 2
-        n = len(low) if self._channels is None else len(self._channels[1])
-        self.bodies = [GymBody(cfg.agents[0].prefix, n, self.info.n_action, self._action_names())]
+        if self._channels is not None:
+            sensor_names = self._channel_names
+        else:  # observation entries, by their index in the env's observation
+            entries = range(len(low)) if self._index is None else self._index.tolist()
+            sensor_names = tuple(f"obs{k}" for k in entries)
+        self.bodies = [
+            GymBody(cfg.agents[0].prefix, self.info.n_action, self._action_names(), sensor_names)
+        ]
         # observables: reward of the step into the current observation, reset flag, episode
         self._reward = 0.0
         self._first = 1.0
@@ -139,6 +152,7 @@ class GymWorld(World):
             else:
                 idx.append(int(m.sensor_adr[i]) + c.component)
         self._channel_array = channels[0].array
+        self._channel_names = tuple(c.name for c in channels)
         return (
             np.array(idx, dtype=np.int64),
             np.array([c.offset for c in channels]),

@@ -59,6 +59,8 @@ class MujocoWorld(World):
         spec, model, data: MuJoCo's spec, compiled model and state (``data`` is replaced
             by :meth:`load`).
         robots: the agents' robots (the bodies).
+        contact_columns: ``contacts/{a}-{b}`` for each pair of agents (the first of
+            :attr:`columns`).
     """
 
     def __init__(self, cfg: Any) -> None:
@@ -89,8 +91,10 @@ class MujocoWorld(World):
         robots = self.robots
         self._pairs = [(a, b) for a in range(len(robots)) for b in range(a + 1, len(robots))]
         self._geom_agent = self._geom_owner()
-        self.columns = [f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs]
-        self.columns += [f"qpos{k}" for k in range(self.model.nq)]
+        self.contact_columns = [
+            f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs
+        ]
+        self.columns = [*self.contact_columns, *(f"qpos{k}" for k in range(self.model.nq))]
 
     # ---- the hot loop's callables ------------------------------------------------------
     def io(self, index: int, *, fuse: bool) -> AgentIO:
@@ -113,7 +117,7 @@ class MujocoWorld(World):
         observers = [(r.observe_raw, out) for r, out in zip(self.robots, observables)]
         contacts = world[: len(self._pairs)] if self._pairs else None
         qpos_row, qpos = world[len(self._pairs) :], data.qpos
-        count = self._count_contacts
+        count = self.count_contacts
 
         def log() -> None:
             kinematics(model, data)  # the observables of the state at this step
@@ -134,7 +138,9 @@ class MujocoWorld(World):
                 owner[self.model.geom_bodyid == b] = i
         return owner
 
-    def _count_contacts(self, counts: np.ndarray) -> None:
+    def count_contacts(self, counts: np.ndarray) -> None:
+        """Write the current contacts between each pair of agents, ``counts:
+        (len(contact_columns),)``, in the order of :attr:`contact_columns`."""
         ncon = self.data.ncon
         counts[:] = 0
         if ncon == 0:
