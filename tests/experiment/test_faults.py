@@ -250,6 +250,25 @@ def test_a_chunk_altered_in_place_is_found_by_its_sha256(tmp_path, reference):
     read_stream(out, "signals", ["snake0/y0"], verify=False)  # sizes only: not noticed
 
 
+def test_the_writers_digests_spare_a_second_hash_and_an_altered_chunk_is_still_found(
+    tmp_path, monkeypatch
+):
+    out = finished(small(steps=600), tmp_path / "run")
+    hashed = []
+    real = manifest.sha256_file
+    monkeypatch.setattr(manifest, "sha256_file", lambda p: hashed.append(p) or real(p))
+    read_stream(out, "signals", ["snake0/y0"])  # verified against the manifest
+    assert hashed == []  # the process that wrote the chunks hashed them as it wrote them
+    path = out / "timeseries" / "signals-0000000300.parquet"
+    time.sleep(0.05)  # past the file system's coarse clock tick, as any later change is
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01
+    path.write_bytes(bytes(data))
+    with pytest.raises(HomeokinesisError, match="signals-0000000300.parquet .* altered"):
+        read_stream(out, "signals", ["snake0/y0"])
+    assert path in hashed
+
+
 def test_a_flipped_bit_in_the_newest_checkpoint_falls_back_to_an_intact_one(
     tmp_path, reference, capsys
 ):

@@ -52,13 +52,18 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-# (path, size, mtime_ns, inode) -> SHA-256: each file is hashed once per process while
-# it is unchanged on disk (metrics, plots and report read the same chunks several times)
+# (absolute path, size, mtime_ns, inode) -> SHA-256: each file is hashed once per process
+# while it is unchanged on disk (metrics, plots and report read the same chunks several
+# times, and a run's finish reads the chunks its own writer has just hashed)
 _HASHED: dict[tuple[str, int, int, int], str] = {}
 
 
+def _key(path: Path, st: os.stat_result) -> tuple[str, int, int, int]:
+    return (os.path.abspath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+
+
 def _sha256_cached(path: Path, st: os.stat_result) -> str:
-    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    key = _key(path, st)
     digest = _HASHED.get(key)
     if digest is None:
         digest = _HASHED[key] = sha256_file(path)
@@ -67,7 +72,12 @@ def _sha256_cached(path: Path, st: os.stat_result) -> str:
 
 def facts(path: Path) -> Entry:
     """Size and SHA-256 of a file, as a manifest entry."""
-    return {"size": Path(path).stat().st_size, "sha256": sha256_file(path)}
+    before = os.stat(path)
+    digest = sha256_file(path)
+    after = os.stat(path)
+    if _key(path, before) == _key(path, after):  # unchanged while read: the digest holds
+        _HASHED[_key(path, after)] = digest
+    return {"size": after.st_size, "sha256": digest}
 
 
 def load(run_dir: Path) -> dict[str, Entry] | None:
