@@ -261,7 +261,11 @@ def test_the_env_is_the_runners_physics_bit_for_bit(name, wiring):
     for key, value in wiring.items():
         cfg = replace_path(cfg, key, value)
     sim_x, sim_y = runner_steps(cfg, steps)
-    env = henvs.HomeokinesisEnv(config=cfg)
+    if name in henvs.ENV_IDS.values():  # through the registered id, as users make it
+        env_id = next(k for k, v in henvs.ENV_IDS.items() if v == name)
+        env = make(env_id, config=cfg).unwrapped
+    else:
+        env = henvs.HomeokinesisEnv(config=cfg)
     obs, _ = env.reset(seed=123)
     # the controllers and their wiring, seeded as the runner seeds them
     seeds = run_seeds(cfg)
@@ -288,6 +292,9 @@ def test_the_env_is_the_runners_physics_bit_for_bit(name, wiring):
 
 def test_a_model_files_body_names_its_channels_and_other_worlds_are_refused():
     env = henvs.HomeokinesisEnv(HALF_CHEETAH)
+    with pytest.raises(AttributeError):  # the state is the world's: stepping is bound to it
+        env.data = mujoco.MjData(env.model)
+    assert env.data is env.world.data
     assert env.sensor_names[:2] == ("body0/bthigh", "body0/bshin")  # joint velocities
     assert env.motor_names[:2] == ("body0/bthigh", "body0/bshin")
     assert env.observation_space.shape == (6,)

@@ -259,12 +259,15 @@ def test_the_writers_digests_spare_a_second_hash_and_an_altered_chunk_is_still_f
     monkeypatch.setattr(manifest, "sha256_file", lambda p: hashed.append(p) or real(p))
     read_stream(out, "signals", ["snake0/y0"])  # verified against the manifest
     assert hashed == []  # the process that wrote the chunks hashed them as it wrote them
-    path = out / "timeseries" / "signals-0000000300.parquet"
-    time.sleep(0.05)  # past the file system's coarse clock tick, as any later change is
+    # the first chunk, written 300 steps and a checkpoint before the run ended
+    path = out / "timeseries" / "signals-0000000000.parquet"
+    before = path.stat()
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x01
     path.write_bytes(bytes(data))
-    with pytest.raises(HomeokinesisError, match="signals-0000000300.parquet .* altered"):
+    # same size, and the old mtime put back (as touch -r or cp -p would): the ctime tells
+    os.utime(path, ns=(before.st_atime_ns, before.st_mtime_ns))
+    with pytest.raises(HomeokinesisError, match="signals-0000000000.parquet .* altered"):
         read_stream(out, "signals", ["snake0/y0"])
     assert path in hashed
 

@@ -144,6 +144,8 @@ def test_a_robot_from_another_package_runs_with_no_change_here(tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["robot"] == "pendulum" and metrics["angle_range"] > 0
     assert (out / "report.html").is_file() and (out / "plots" / "sensors_motors.png").exists()
+    agent = json.loads((out / "meta.json").read_text())["agents"][0]
+    assert agent["sensor_names"] == ["x0"]  # a robot that names none: by number
     swept = _cli(
         env,
         "sweep",
@@ -169,3 +171,12 @@ def test_every_registered_robot_is_complete():
         for s in entry.scenarios:
             assert s.make().robot == name, s.name
         assert entry.summary, name
+
+
+def test_a_body_of_an_older_world_without_sensor_names_is_named_by_number():
+    from types import SimpleNamespace
+
+    from homeokinesis.worlds.base import sensor_names
+
+    assert sensor_names(SimpleNamespace(n_sensors=3)) == ("x0", "x1", "x2")
+    assert sensor_names(SimpleNamespace(n_sensors=1, sensor_names=["ir"])) == ("ir",)

@@ -154,8 +154,7 @@ def _new(nrows: int, ncols: int, size: tuple[float, float], **margins: float) ->
     grid.update(hspace=0.45, **margins)
     fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=grid)
     # at most 5 tick intervals along x and 4 along y (Matplotlib's default steps, so still
-    # round numbers): ticks are most of the drawing, and the five figures of a snake run
-    # drew in 1.35-1.47 s with the default ~9 against 1.16 s (ad-hoc A/B, medians of 5)
+    # round numbers): ticks are most of the drawing time (see the README's Speed section)
     for ax in fig.axes:
         ax.locator_params(axis="x", nbins=5)
         ax.locator_params(axis="y", nbins=4)

@@ -1,9 +1,9 @@
 """Our robots as Gymnasium environments: the scenario's world, stepped one control step at a time.
 
-:class:`HomeokinesisEnv` builds the world of a scenario's :class:`RunConfig` exactly as the
-experiment runner does (the same robots, world, physics time step and ``substeps``
-physics steps per control step), and exchanges with the caller what the runner exchanges
-with the controllers:
+:class:`HomeokinesisEnv` steps the experiment runner's own world of a scenario's
+:class:`RunConfig` (:class:`homeokinesis.worlds.mujoco.MujocoWorld`: the same robots,
+world, physics time step and ``substeps`` physics steps per control step), and
+exchanges with the caller what the runner exchanges with the controllers:
 
 * observation: every agent's sensor vector (``robot.read_sensors``), concatenated in the
   order of ``config.agents``; float64.
@@ -51,15 +51,8 @@ class ActionError(HomeokinesisError, ValueError):
 
 def sensor_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """The natural bounds ``(low, high)``, each ``(n_sensors,)``, of a robot's sensor values:
-    the robot's own (:meth:`homeokinesis.robots.base.Robot.sensor_bounds`).
-
-    * snake: -inf..inf. Velocity sensors (``qdot / max_speed``) exceed 1 whenever a
-      joint moves faster than the servo's top speed; angle sensors (``q / joint_range``)
-      overshoot the soft joint limits by up to about 13 %. No finite bound holds for sure.
-    * stamper: 0..1, the range of the IR characteristic (its value at distance 0 where
-      that is 1 plus one rounding unit).
-    * a model file's body: -inf..inf.
-    """
+    the robot's own (:meth:`homeokinesis.robots.base.Robot.sensor_bounds`; the stamper's
+    IR values 0..1, -inf..inf where no finite bound holds for sure, as for the snake)."""
     return robot.sensor_bounds()
 
 
@@ -126,8 +119,10 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Attributes:
         config: the RunConfig in use.
+        world: the runner's MuJoCo world the env steps.
         model, data: MuJoCo's model and the live simulation state (``mj_spec``: the
-            spec it was compiled from).
+            spec it was compiled from); ``data`` is the world's, read-only (the env's
+            readers, writers and stepper are bound to it).
         robots: the agents' robots, in ``config.agents`` order.
         sensor_slices, motor_slices: each robot's entries of the observation / action.
     """
@@ -193,7 +188,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         self.world = world
         self.robots: list[Robot] = self.world.robots
-        self.mj_spec, self.model, self.data = self.world.spec, self.world.model, self.world.data
+        self.mj_spec, self.model = self.world.spec, self.world.model
         self._io = [self.world.io(i, fuse=False)[:2] for i in range(len(self.robots))]
         self._advance = self.world.stepper()
 
@@ -229,6 +224,11 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
             else -1
         )
         self._start()
+
+    @property
+    def data(self) -> mujoco.MjData:
+        """The live simulation state: the world's ``MjData``."""
+        return self.world.data
 
     # ---- helpers ---------------------------------------------------------------------
     def _start(self) -> None:
@@ -338,7 +338,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._renderer.render()
 
     def close(self) -> None:
-        """Free the renderer (if one was made); safe to call more than once."""
+        """Free the renderer (if one was made) and the world; safe to call more than once."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -49,6 +49,7 @@ import mujoco
 import numpy as np
 
 from homeokinesis.errors import HomeokinesisError
+from homeokinesis.worlds.base import sensor_names
 
 if TYPE_CHECKING:
     from homeokinesis.experiment.runner import Simulation
@@ -906,8 +907,8 @@ def attach_live(
             n_sensors=a.robot.n_sensors,
             n_motors=a.robot.n_motors,
             observable_names=tuple(a.robot.observable_names),
-            channel_names=tuple(a.robot.joint_names),
-            sensor_names=tuple(a.robot.sensor_names),
+            channel_names=tuple(getattr(a.robot, "joint_names", ())),
+            sensor_names=sensor_names(a.robot),
         )
         for a in sim.agents
     ]

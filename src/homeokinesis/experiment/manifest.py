@@ -52,14 +52,15 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-# (absolute path, size, mtime_ns, inode) -> SHA-256: each file is hashed once per process
-# while it is unchanged on disk (metrics, plots and report read the same chunks several
-# times, and a run's finish reads the chunks its own writer has just hashed)
-_HASHED: dict[tuple[str, int, int, int], str] = {}
+# (absolute path, size, mtime_ns, ctime_ns, inode) -> SHA-256: each file is hashed once per
+# process while it is unchanged on disk (metrics, plots and report read the same chunks
+# several times, and a run's finish reads the chunks its own writer has just hashed). The
+# ctime too: a rewrite that restores the mtime (touch -r, cp -p) cannot restore it.
+_HASHED: dict[tuple[str, int, int, int, int], str] = {}
 
 
-def _key(path: Path, st: os.stat_result) -> tuple[str, int, int, int]:
-    return (os.path.abspath(path), st.st_size, st.st_mtime_ns, st.st_ino)
+def _key(path: Path, st: os.stat_result) -> tuple[str, int, int, int, int]:
+    return (os.path.abspath(path), st.st_size, st.st_mtime_ns, st.st_ctime_ns, st.st_ino)
 
 
 def _sha256_cached(path: Path, st: os.stat_result) -> str:

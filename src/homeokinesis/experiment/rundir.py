@@ -39,6 +39,7 @@ from homeokinesis.experiment.runner import (
     read_state,
 )
 from homeokinesis.experiment.storage import WriteError, remove_quietly, write_atomic
+from homeokinesis.worlds.base import sensor_names
 
 #: What a run directory of ours holds (besides analysis output): any of these marks one.
 RUN_FILES = (LOCK_NAME, "config.toml", "meta.json", manifest.MANIFEST_NAME, "timeseries")
@@ -154,7 +155,7 @@ def _meta(cfg: RunConfig, sim: Simulation) -> dict[str, Any]:
                 "n_sensors": a.robot.n_sensors,
                 "n_motors": a.robot.n_motors,
                 "channel_names": list(a.robot.joint_names),
-                "sensor_names": list(a.robot.sensor_names),
+                "sensor_names": list(sensor_names(a.robot)),
                 "observable_names": list(a.robot.observable_names),
                 # e.g. the stamper's free-swing eigenfrequencies (controller off)
                 "characterization": sim.world.characterize(i),

@@ -48,6 +48,13 @@ class Body(Protocol):
     def complete_observables(self, block: np.ndarray) -> None: ...
 
 
+def sensor_names(body: Body) -> tuple[str, ...]:
+    """A body's sensor channel names (unprefixed): its own ``sensor_names``, or by number
+    (``x0``, ``x1``, ...) for a body of a world written before bodies named them."""
+    names = getattr(body, "sensor_names", None)
+    return tuple(names) if names is not None else tuple(f"x{i}" for i in range(body.n_sensors))
+
+
 # (read sensors into x, write motors from y, linear wiring for the fused path or None)
 AgentIO = tuple[
     Callable[[np.ndarray], None],

@@ -35,6 +35,7 @@ class GymBody:
     def __init__(
         self,
         prefix: str,
+        *,
         n_motors: int,
         names: tuple[str, ...],
         sensor_names: tuple[str, ...],
@@ -105,7 +106,12 @@ class GymWorld(World):
             entries = range(len(low)) if self._index is None else self._index.tolist()
             sensor_names = tuple(f"obs{k}" for k in entries)
         self.bodies = [
-            GymBody(cfg.agents[0].prefix, self.info.n_action, self._action_names(), sensor_names)
+            GymBody(
+                cfg.agents[0].prefix,
+                n_motors=self.info.n_action,
+                names=self._action_names(),
+                sensor_names=sensor_names,
+            )
         ]
         # observables: reward of the step into the current observation, reset flag, episode
         self._reward = 0.0
