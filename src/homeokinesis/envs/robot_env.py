@@ -106,8 +106,9 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
     Episodes: ``terminated`` is always False, ``truncated`` False too: the time limit
     comes from Gymnasium's ``TimeLimit`` wrapper that ``gymnasium.make`` adds
     (``max_episode_steps``, 10 000 control steps by default for the registered ids).
-    ``reset`` puts every robot back to its start pose at rest (``mj_resetData`` on the
-    same ``MjData``, then ``mj_forward``: the state of a fresh ``MjData``). The robots
+    ``reset`` puts every robot back to its start pose at rest (the world's ``reset``:
+    ``mj_resetData`` on the same ``MjData``, then ``mj_forward``: the state of a fresh
+    ``MjData``). The robots
     start deterministically, so a seed changes nothing in the world; it seeds
     ``self.np_random`` as Gymnasium's contract asks. ``options`` are accepted; none
     are defined, an unknown key is a :class:`ConfigError`.
@@ -232,8 +233,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ---- helpers ---------------------------------------------------------------------
     def _start(self) -> None:
-        mujoco.mj_resetData(self.model, self.data)
-        mujoco.mj_forward(self.model, self.data)
+        self.world.reset()
         self._centre_x = self._centres_x()
 
     def _centres_x(self) -> float:

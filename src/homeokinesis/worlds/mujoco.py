@@ -96,6 +96,14 @@ class MujocoWorld(World):
         ]
         self.columns = [*self.contact_columns, *(f"qpos{k}" for k in range(self.model.nq))]
 
+    def reset(self) -> None:
+        """Back to the start state in place (the same ``MjData``, so the callables stay
+        bound): the state of a fresh ``MjData``, every robot at its start pose at rest,
+        with its derived quantities computed (``mj_forward``). What events changed in the
+        model (obstacles) stays."""
+        mujoco.mj_resetData(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+
     # ---- the hot loop's callables ------------------------------------------------------
     def io(self, index: int, *, fuse: bool) -> AgentIO:
         robot, data = self.robots[index], self.data
