@@ -82,11 +82,15 @@ def _rss_bytes() -> int:
 
 def _du(path: Path) -> int:
     total = 0
-    for p in path.rglob("*"):
-        try:  # a temporary file of the writer threads may be gone already
-            total += p.stat().st_size if p.is_file() else 0
-        except FileNotFoundError:
-            pass
+    # os.walk passes over a folder that is gone when it comes to list it (a checkpoint's
+    # temporary folder, renamed meanwhile by the commit thread): Path.rglob raised
+    # FileNotFoundError there and stopped a soak at step 830 000 (seen once)
+    for root, _, files in os.walk(path):
+        for name in files:
+            try:  # a temporary file of the writer threads may be gone already
+                total += os.stat(os.path.join(root, name)).st_size
+            except FileNotFoundError:
+                pass
     return total
 
 
