@@ -29,7 +29,8 @@ class Body(Protocol):
         prefix: the agent's name; its log columns are ``{prefix}/...``.
         n_sensors, n_motors: lengths of its sensor and motor vectors.
         joint_names: names of its motor channels, in motor order.
-        sensor_names: names of its sensor channels, in sensor order.
+        sensor_names: names of its sensor channels, in sensor order (read through
+            :func:`sensor_names`, which numbers them for a body without it).
         observable_names: names of what is logged of it each step.
         n_raw_observables: how many leading observables the world writes per step (the
             rest are derived per log chunk by :meth:`complete_observables`).
