@@ -38,7 +38,7 @@ from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment.config import RunConfig, set_setting
 from homeokinesis.experiment.config import scenario as scenario_config
 from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import robot_entry
+from homeokinesis.robots.registry import robot_entry, robots
 from homeokinesis.worlds.mujoco import MujocoWorld
 
 REWARDS = ("none", "forward")
@@ -63,8 +63,6 @@ def sensor_names(robot: Robot) -> tuple[str, ...]:
 
 
 def _mujoco_robots() -> str:
-    from homeokinesis.robots.registry import robots
-
     return ", ".join(name for name, e in robots().items() if e.make_body is not None)
 
 
@@ -108,10 +106,9 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
     (``max_episode_steps``, 10 000 control steps by default for the registered ids).
     ``reset`` puts every robot back to its start pose at rest (the world's ``reset``:
     ``mj_resetData`` on the same ``MjData``, then ``mj_forward``: the state of a fresh
-    ``MjData``). The robots
-    start deterministically, so a seed changes nothing in the world; it seeds
-    ``self.np_random`` as Gymnasium's contract asks. ``options`` are accepted; none
-    are defined, an unknown key is a :class:`ConfigError`.
+    ``MjData``). The robots start deterministically, so a seed changes nothing in the
+    world; it seeds ``self.np_random`` as Gymnasium's contract asks. ``options`` are
+    accepted; none are defined, an unknown key is a :class:`ConfigError`.
 
     ``info``: a new dict of floats every call: ``time`` (simulated, s), every agent's
     observables as logged in a run (``snake0/center_x``, ``snake0/altitude_max``, ...,
