@@ -248,12 +248,18 @@ def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.robots.registry import robots
 
     if args.model:
+        from homeokinesis.experiment.config import build_config
+        from homeokinesis.experiment.rundir import load_config_file
         from homeokinesis.robots.model_file import describe_wiring
 
-        cfg = scenario(args.model)
+        cfg = build_config(
+            args.model,
+            file=load_config_file(args.config) if args.config else None,
+            settings=_settings(args.set),
+        )
         if cfg.robot != "model":
             raise HomeokinesisError(f"--model takes a MuJoCo model file, got {args.model!r}")
-        print("\n".join(describe_wiring(cfg.body)))
+        print("\n".join(describe_wiring(cfg.body, cfg)))
         return 0
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
@@ -404,8 +410,16 @@ def build_parser() -> argparse.ArgumentParser:
     li.add_argument(
         "--model",
         metavar="FILE",
-        help="print how a MuJoCo model file is wired: motors, sensors, root, floor",
+        help="print how a MuJoCo model file is wired: motors, sensors, root, floor, physics "
+        "(with --set and --config: as a run with those settings would be)",
     )
+    li.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="with --model: a setting, as for run (e.g. body.sensors=position)",
+    )
+    li.add_argument("--config", metavar="FILE", help="with --model: a TOML config, as for run")
     li.set_defaults(func=_cmd_list)
 
     d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")

@@ -61,7 +61,7 @@ def test_the_cli_writes_a_run_directory_for_a_model_file(tmp_path, capsys):
     assert cfg["body"]["robot"] == "model" and cfg["scenario"] == "model-half_cheetah"
     assert cfg["body"]["path"] == str(Path(path).resolve())
     assert cfg["body"]["sha256"] == file_sha256(path)
-    assert cfg["body"]["sensors"] == "joint_velocity"
+    assert cfg["body"]["sensors"] == "auto"
     assert "body0/bthigh" in (out / "model.xml").read_text()
     meta = json.loads((out / "meta.json").read_text())
     agent = meta["agents"][0]
@@ -156,9 +156,11 @@ def test_a_model_files_own_settings_apply_to_that_file_only(tmp_path, monkeypatc
 def test_list_model_prints_the_wiring(capsys):
     assert main(["list", "--model", gym_model("ant")]) == 0
     out = capsys.readouterr().out
-    assert "motors (8)" in out and "sensors (8" in out
+    assert "motors (8," in out and "sensors (8," in out
     motor = next(line for line in out.splitlines() if line.strip().startswith("y0 "))
-    assert "hip_4" in motor and "joint" in motor and "ctrlrange [-1, 1]" in motor
+    # a torque motor, its torque the ctrlrange's or the body's weight on its lever
+    assert "hip_4" in motor and "torque" in motor and "joint" in motor
+    assert "body weight x lever" in motor
     sensor = next(line for line in out.splitlines() if line.strip().startswith("x0 "))
     assert "joint_velocity" in sensor and "qdot / 10 rad/s" in sensor
     assert "free-floating" in out
@@ -168,7 +170,7 @@ def test_list_model_prints_the_wiring(capsys):
     ("args", "match"),
     [
         (["run", "missing.xml"], "missing.xml does not exist"),
-        (["run", "{asset}", "--set", "model.sensors=nose"], "choose one of: 'joint_velocity'"),
+        (["run", "{asset}", "--set", "model.sensors=nose"], "choose one of: 'auto', 'velocity'"),
         (["run", "{asset}", "--set", 'model.sensors=["nose"]'], "has no sensor 'nose'"),
         (["list", "--model", "{readme}"], r"expected a \.xml file"),
         (["run", "snak"], "or the path of a MuJoCo model file"),

@@ -120,7 +120,7 @@ def test_a_model_without_a_floor_gets_the_worlds_and_world_replaces_a_models(tmp
 
 
 def test_motors_map_onto_each_ctrlrange_and_raw_without_one(tmp_path):
-    robot, _, model = world(ModelConfig(path=write(tmp_path, ARM)))
+    robot, _, model = world(ModelConfig(path=write(tmp_path, ARM), motors="ctrlrange"))
     assert robot.joint_names == ("elbow", "wrist_servo", "slider")  # unnamed: after its joint
     data = mujoco.MjData(model)
     robot.write_motors(data, np.array([-1.0, 0.5, 0.25]))
@@ -130,7 +130,9 @@ def test_motors_map_onto_each_ctrlrange_and_raw_without_one(tmp_path):
 
 
 def test_motor_scale_narrows_every_range_about_its_centre(tmp_path):
-    robot, _, model = world(ModelConfig(path=write(tmp_path, ARM), motor_scale=0.5))
+    robot, _, model = world(
+        ModelConfig(path=write(tmp_path, ARM), motors="ctrlrange", motor_scale=0.5)
+    )
     data = mujoco.MjData(model)
     robot.write_motors(data, np.array([1.0, 1.0, -1.0]))
     assert data.ctrl.tolist() == [1.5, 0.5, -2.0]
@@ -167,7 +169,10 @@ def test_the_sensor_choices_scale_as_documented(tmp_path):
     x = np.zeros(4)
     robot.read_sensors(data, x)
     assert np.isclose(x[0], 0.25)  # divided by its cutoff 2
-    assert np.allclose(x[1:], data.xpos[model.body("body0/base").id])  # no cutoff: raw
+    # framepos has no cutoff and no scale of its type: its value less its start value
+    start = [s.offset for s in robot.info.sensors[1:]]
+    assert np.allclose(x[1:], data.xpos[model.body("body0/base").id] - start)
+    assert np.allclose(start, [0.0, 0.0, 0.5])  # the base's start position
 
     cfg = ModelConfig(path=path, sensors=("tip", "joint_velocity:wrist", "joint_position:elbow"))
     assert [s.name for s in inspect_model(cfg).sensors] == [
@@ -225,7 +230,7 @@ def test_the_file_is_recorded_by_its_sha256_and_a_changed_one_refused(tmp_path):
             "joint_velocity",
             "has no actuators",
         ),
-        (lambda d: write(d, ARM), "joint_speed", "choose one of: 'joint_velocity'"),
+        (lambda d: write(d, ARM), "joint_speed", "choose one of: 'auto', 'velocity', 'position'"),
         (lambda d: write(d, ARM), ("nose",), r"has no sensor 'nose'; valid: .*tip"),
         (lambda d: write(d, ARM), ("joint_velocity:knee",), "has no joint 'knee'; valid: .*elbow"),
     ],

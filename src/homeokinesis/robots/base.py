@@ -54,6 +54,11 @@ class Robot(ABC):
     def observe(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write the logged observables, ``out: (len(observable_names),)``."""
 
+    def start_state(self, data: mujoco.MjData) -> None:
+        """Put this robot's part of a fresh ``data`` into its start state (default: the
+        compiled model's own, ``qpos0`` at rest). The world computes the rest after."""
+        return
+
     def linear_io(self, data: mujoco.MjData) -> tuple[np.ndarray, float, np.ndarray, float] | None:
         """For robots with x = src / divisor and dst = y * gain on arrays of ``data``:
         (src view, divisor, dst view, gain), so the runner can fuse a step into one

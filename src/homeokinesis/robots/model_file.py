@@ -84,12 +84,26 @@ import numpy as np
 
 from homeokinesis.config import param, validate
 from homeokinesis.errors import ConfigError, ModelError
+from homeokinesis.robots.actuators import MOTOR_CHOICES, add_servos, length_range, motor_maps
 from homeokinesis.robots.base import Robot
 from homeokinesis.robots.registry import RobotEntry
 
-SENSOR_CHOICES = ("joint_velocity", "joint_position", "actuator_length", "sensordata")
+SENSOR_CHOICES = (
+    "auto",
+    "velocity",
+    "position",
+    "joint_velocity",
+    "joint_position",
+    "actuator_length",
+    "sensordata",
+)
 #: the forms of an entry of an explicit list of sensors (besides a bare sensor name)
-SENSOR_FORMS = ("joint_velocity:JOINT", "joint_position:JOINT", "actuator_length:ACTUATOR")
+SENSOR_FORMS = (
+    "joint_velocity:JOINT",
+    "joint_position:JOINT",
+    "actuator_length:ACTUATOR",
+    "actuator_velocity:ACTUATOR",
+)
 FLOOR_CHOICES = ("auto", "world")
 #: the options the run sets, from its WorldConfig
 RUN_OPTIONS = ("timestep", "integrator", "gravity")
@@ -125,6 +139,8 @@ MODEL_OPTIONS = (
 #: sizes of which the world takes the larger of its own and the model's
 SIZE_FIELDS = (
     "memory",
+    "njmax",
+    "nconmax",
     "nstack",
     "nuserdata",
     "nkey",
@@ -143,6 +159,12 @@ _JOINT_TRN = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPAR
 _FLOOR_GEOMS = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
 _JOINT_TYPES = {0: "free", 1: "ball", 2: "slide", 3: "hinge"}
+_INTEGRATOR_NAMES = {
+    int(mujoco.mjtIntegrator.mjINT_EULER): "euler",
+    int(mujoco.mjtIntegrator.mjINT_RK4): "rk4",
+    int(mujoco.mjtIntegrator.mjINT_IMPLICIT): "implicit",
+    int(mujoco.mjtIntegrator.mjINT_IMPLICITFAST): "implicitfast",
+}
 _TRN_NAMES = {0: "joint", 1: "joint", 2: "slider-crank", 3: "tendon", 4: "site", 5: "body"}
 _TRN_OBJ = {
     0: mujoco.mjtObj.mjOBJ_JOINT,
@@ -173,11 +195,48 @@ class ModelConfig:
         "matches it is refused (resume, --config)",
     )
     sensors: str | tuple[str, ...] = param(
-        "joint_velocity",
-        "the sensors: 'joint_velocity' (actuated joints' qdot / speed), 'joint_position' "
-        "(their range onto [-1, 1]), 'actuator_length', 'sensordata' (the model's own "
-        "sensors), or a list of the model's sensor names and joint_velocity:J, "
-        "joint_position:J, actuator_length:A entries",
+        "auto",
+        "the sensors: 'auto' (one per actuator by its kind: the position of what a "
+        "position actuator, a servo or a muscle moves, the rate of what a torque motor or a "
+        "thruster moves), 'velocity' (each actuator's own rate: its joint's qdot / speed, or "
+        "its length's rate), 'position' (each actuator's own position: its joint's or its "
+        "length's range onto [-1, 1]; what DEP wants), 'joint_velocity', 'joint_position', "
+        "'actuator_length', 'sensordata' (the model's own sensors, calibrated at the start), "
+        "or a list of the model's sensor names and joint_velocity:J, joint_position:J, "
+        "actuator_length:A entries",
+    )
+    motors: str = param(
+        "auto",
+        "how y drives each actuator: 'auto' by its kind (position targets about the start "
+        "pose, torque scaled to the body, muscle activation, thrust about hover; "
+        "homeokinesis list --model says which), 'ctrlrange': y onto the whole ctrlrange",
+        choices=MOTOR_CHOICES,
+    )
+    amplitude: float = param(
+        0.5,
+        "share of an actuator's own range its targets span (position actuators, servos: "
+        "start +- amplitude x half the range), and of the hover thrust a thruster varies",
+        gt=0.0,
+        le=1.0,
+    )
+    torque_servo: str = param(
+        "auto",
+        "'on': put a position servo over each torque motor of a joint (kp: the motor's "
+        "force at the amplitude's error; kd: critical damping), so that y sets target "
+        "angles about the start pose; 'off': y sets the torque (scaled to the body); "
+        "'auto': on for a free-floating body that starts from a keyframe (a pose to "
+        "stand in: go2, h1), else off",
+        choices=("auto", "on", "off"),
+    )
+    keyframe: str = param(
+        "auto",
+        "the start state: a keyframe of the file by name or index, 'auto' (the keyframe "
+        "named 'home' if there is one, else the model's default pose) or 'none'",
+    )
+    root: str = param(
+        "",
+        "the robot's root body, whose posture and path are measured ('': the top body of "
+        "the tree that holds most actuated joints; loose objects are scenery)",
     )
     speed: float = param(
         10.0,
@@ -271,21 +330,18 @@ def _one_line(exc: BaseException) -> str:
 
 @dataclass(frozen=True)
 class Motor:
-    """One motor channel: an actuator of the model."""
+    """One motor channel: an actuator of the model, ``ctrl = offset + gain * y``."""
 
     name: str  # actuator name, without prefix
     transmission: str  # joint, tendon, site, body, slider-crank
     target: str  # name of the element it drives
-    ctrlrange: tuple[float, float] | None  # None: no ctrlrange, ctrl = y
+    ctrlrange: tuple[float, float] | None  # None: no ctrlrange
     gear: float = 1.0  # the first entry of the actuator's gear
-
-    @property
-    def offset(self) -> float:
-        return 0.0 if self.ctrlrange is None else 0.5 * (self.ctrlrange[0] + self.ctrlrange[1])
-
-    @property
-    def gain(self) -> float:
-        return 1.0 if self.ctrlrange is None else 0.5 * (self.ctrlrange[1] - self.ctrlrange[0])
+    kind: str = "other"  # position, torque, muscle, thrust, velocity, other
+    offset: float = 0.0
+    gain: float = 1.0
+    rule: str = ""  # the mapping, in words
+    servo: tuple[float, float, float, float] | None = None  # (kp, kd, force lo, hi)
 
 
 @dataclass(frozen=True)
@@ -331,6 +387,13 @@ class ModelInfo:
     extent: float  # largest distance of a geom's surface from the root body, m
     model_gravity: tuple[float, float, float]
     kept_options: tuple[tuple[str, Any], ...]  # the model's options that differ from MuJoCo's
+    model_timestep: float = 0.002  # the file's own physics options
+    model_integrator: str = "euler"
+    keyframe: str | None = None  # the keyframe the run starts from (name or #index)
+    start_qpos: tuple[float, ...] = ()  # the model's start state alone (its own frame)
+    start_qvel: tuple[float, ...] = ()
+    start_act: tuple[tuple[float, ...], ...] = ()  # per actuator
+    free_joints: tuple[int, ...] = ()  # qpos addresses of the model's free joints
 
     @property
     def root_moves(self) -> bool:
@@ -450,8 +513,27 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
             f"body.path: {path} has no actuators: the controller needs at least one to drive "
             f"(the model has {m.njnt} joints: {', '.join(joints) or 'none'})"
         )
+    key = _keyframe(m, config.keyframe, path)
+    data = mujoco.MjData(m)
+    if key is not None:
+        mujoco.mj_resetDataKeyframe(m, data, key)
+    mujoco.mj_forward(m, data)
+    root = _root_body(m, config.root, path)
+    free = int(m.body_jntnum[root]) > 0 and int(m.jnt_type[m.body_jntadr[root]]) == 0
+    servo = config.torque_servo == "on" or (
+        config.torque_servo == "auto" and key is not None and free
+    )
+    maps = motor_maps(
+        m,
+        data,
+        motors=config.motors,
+        amplitude=config.amplitude,
+        motor_scale=config.motor_scale,
+        torque_servo=servo,
+        root=root,
+    )
     motors = []
-    for i in range(m.nu):
+    for i, mm in enumerate(maps):
         trn = int(m.actuator_trntype[i])
         target_id = int(m.actuator_trnid[i, 0])
         target = (mujoco.mj_id2name(m, _TRN_OBJ[trn], target_id) or "") if target_id >= 0 else ""
@@ -464,9 +546,14 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
                 target=target,
                 ctrlrange=(lo, hi) if limited else None,
                 gear=float(m.actuator_gear[i, 0]),
+                kind=mm.kind,
+                offset=mm.offset,
+                gain=mm.gain,
+                rule=mm.rule,
+                servo=mm.servo,
             )
         )
-    sensors = tuple(_sensor_channels(m, config, path))
+    sensors = tuple(_sensor_channels(m, config, path, data, motors))
     joints = []
     for jid in _actuated_joints(m):
         lo, hi = (float(v) for v in m.jnt_range[jid])
@@ -477,11 +564,6 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
                 range=(lo, hi) if m.jnt_limited[jid] else None,
             )
         )
-    tops = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
-    if not tops:
-        raise ConfigError(f"body.path: {path} has no bodies")
-    moving = [b for b in tops if m.body_jntnum[b] > 0]
-    root = moving[0] if moving else tops[0]
     adr, num = int(m.body_jntadr[root]), int(m.body_jntnum[root])
     root_joints = tuple(
         (m.joint(j).name, _JOINT_TYPES[int(m.jnt_type[j])]) for j in range(adr, adr + num)
@@ -491,9 +573,7 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
         for g in range(m.ngeom)
         if m.geom_bodyid[g] == 0 and int(m.geom_type[g]) in _FLOOR_GEOMS
     )
-    data = mujoco.MjData(m)
-    mujoco.mj_kinematics(m, data)
-    own = m.geom_bodyid > 0
+    own = np.isin(m.body_rootid[m.geom_bodyid], [root])
     if own.any():
         d = np.linalg.norm(data.geom_xpos[own] - data.xpos[root], axis=1) + m.geom_rbound[own]
         extent = float(d.max())
@@ -522,7 +602,84 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
         extent=extent,
         model_gravity=tuple(float(v) for v in m.opt.gravity),
         kept_options=tuple(kept),
+        model_timestep=float(m.opt.timestep),
+        model_integrator=_INTEGRATOR_NAMES.get(int(m.opt.integrator), "euler"),
+        keyframe=None if key is None else (m.key(key).name or f"#{key}"),
+        start_qpos=tuple(float(v) for v in data.qpos),
+        start_qvel=tuple(float(v) for v in data.qvel),
+        start_act=tuple(
+            tuple(float(v) for v in data.act[m.actuator_actadr[i] : m.actuator_actadr[i] + n])
+            if (n := int(m.actuator_actnum[i])) > 0
+            else ()
+            for i in range(m.nu)
+        ),
+        free_joints=tuple(int(m.jnt_qposadr[j]) for j in range(m.njnt) if int(m.jnt_type[j]) == 0),
     )
+
+
+def _keyframe(m: mujoco.MjModel, choice: str, path: str) -> int | None:
+    """The index of the keyframe ``body.keyframe`` names (module docstring), or None."""
+    names = [m.key(k).name for k in range(m.nkey)]
+    if choice == "none":
+        return None
+    if choice == "auto":
+        return names.index("home") if "home" in names else None
+    if choice in names:
+        return names.index(choice)
+    if choice.isdigit() and int(choice) < m.nkey:
+        return int(choice)
+    shown = ", ".join(f"{k} ({n or 'unnamed'})" for k, n in enumerate(names)) or "none"
+    raise ConfigError(
+        f"body.keyframe = {choice!r}: {Path(path).name} has no such keyframe; choose 'auto', "
+        f"'none', or one of its keyframes by name or index: {shown}"
+    )
+
+
+def _moved_bodies(m: mujoco.MjModel, i: int) -> list[int]:
+    """The bodies actuator ``i`` acts on: its joint's, its tendon's joints' and sites'
+    bodies, its site's body or its body."""
+    trn, t = int(m.actuator_trntype[i]), int(m.actuator_trnid[i, 0])
+    if t < 0:
+        return []
+    if trn in _JOINT_TRN:
+        return [int(m.jnt_bodyid[t])]
+    if trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+        out = []
+        for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
+            kind, obj = int(m.wrap_type[w]), int(m.wrap_objid[w])
+            if kind == int(mujoco.mjtWrap.mjWRAP_JOINT):
+                out.append(int(m.jnt_bodyid[obj]))
+            elif kind == int(mujoco.mjtWrap.mjWRAP_SITE):
+                out.append(int(m.site_bodyid[obj]))
+        return out
+    if trn in (int(mujoco.mjtTrn.mjTRN_SITE), int(mujoco.mjtTrn.mjTRN_SLIDERCRANK)):
+        return [int(m.site_bodyid[t])]
+    return [t]
+
+
+def _root_body(m: mujoco.MjModel, choice: str, path: str) -> int:
+    """``body.root`` if given, else the top body (a child of the world) of the tree that
+    most actuators act on (a loose object in the scene is not the robot)."""
+    tops = [b for b in range(1, m.nbody) if m.body_parentid[b] == 0]
+    if not tops:
+        raise ConfigError(f"body.path: {path} has no bodies")
+    if choice:
+        b = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, choice)
+        if b < 0:
+            names = ", ".join(m.body(t).name for t in tops)
+            raise ConfigError(
+                f"body.root = {choice!r}: {Path(path).name} has no such body; its top bodies "
+                f"are: {names}"
+            )
+        return b
+    votes: dict[int, int] = {}
+    for i in range(m.nu):
+        for b in set(int(m.body_rootid[b]) for b in _moved_bodies(m, i) if b > 0):
+            votes[b] = votes.get(b, 0) + 1
+    if votes:
+        return max(tops, key=lambda b: (votes.get(b, 0), -b))
+    moving = [b for b in tops if m.body_jntnum[b] > 0]
+    return moving[0] if moving else tops[0]
 
 
 def _actuated_joints(m: mujoco.MjModel) -> list[int]:
@@ -599,10 +756,14 @@ def _actuator_length(m: mujoco.MjModel, i: int, path: str) -> SensorChannel:
     elif trn_joint and int(m.jnt_type[j]) == _HINGE:
         lo, hi = -abs(gear) * math.pi, abs(gear) * math.pi
         rule = f"(gear {gear:g} x q) / ({abs(gear):g} pi): joint without range"
+    elif (rng := length_range(m, i)) is not None:
+        lo, hi = rng
+        rule = f"the tendon's range or the targets' reach [{lo:.4g}, {hi:.4g}] onto [-1, 1]"
     else:
         raise ConfigError(
             f"body.sensors: actuator {name} of {path} has no lengthrange and no joint range "
-            "to scale its length by; sense it another way (joint_velocity, sensordata)"
+            "to scale its length by; sense it by its rate ('velocity', or "
+            f"actuator_velocity:{name})"
         )
     mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
     if trn_joint and int(m.jnt_type[j]) in (_HINGE, _SLIDE) and gear != 0:
@@ -631,39 +792,145 @@ def _actuator_length(m: mujoco.MjModel, i: int, path: str) -> SensorChannel:
     )
 
 
-def _model_sensor(m: mujoco.MjModel, s: int) -> list[SensorChannel]:
+#: the scale of a model sensor without a cutoff, by type: what a lively body shows
+#: (g for accelerations, the body's weight for forces, one turn a second for rates)
+_SENSOR_SCALES = {
+    int(mujoco.mjtSensor.mjSENS_ACCELEROMETER): ("g", 9.81),
+    int(mujoco.mjtSensor.mjSENS_GYRO): ("pi rad/s", math.pi),
+    int(mujoco.mjtSensor.mjSENS_VELOCIMETER): ("1 m/s", 1.0),
+    int(mujoco.mjtSensor.mjSENS_JOINTPOS): ("pi rad", math.pi),
+    int(mujoco.mjtSensor.mjSENS_JOINTVEL): ("pi rad/s", math.pi),
+    int(mujoco.mjtSensor.mjSENS_FRAMEQUAT): ("1", 1.0),
+    int(mujoco.mjtSensor.mjSENS_BALLQUAT): ("1", 1.0),
+}
+_WEIGHT_SENSORS = (
+    int(mujoco.mjtSensor.mjSENS_TOUCH),
+    int(mujoco.mjtSensor.mjSENS_FORCE),
+    int(mujoco.mjtSensor.mjSENS_ACTUATORFRC),
+    int(mujoco.mjtSensor.mjSENS_JOINTACTFRC),
+)
+
+
+def _model_sensor(
+    m: mujoco.MjModel, s: int, data: mujoco.MjData | None = None
+) -> list[SensorChannel]:
+    """The components of sensor ``s``: ``(value - start) / scale`` with the value at the
+    start state (``data``, with sensors computed) as offset and the cutoff as scale, or
+    a scale by the sensor's type (:data:`_SENSOR_SCALES`; forces by the model's weight)."""
     name = m.sensor(s).name
-    dim = int(m.sensor_dim[s])
+    dim, adr = int(m.sensor_dim[s]), int(m.sensor_adr[s])
     cutoff = float(m.sensor_cutoff[s])
-    scale = cutoff if cutoff > 0 else 1.0
-    rule = f"value / cutoff {cutoff:g}" if cutoff > 0 else "unscaled (no cutoff)"
-    rule += " (one physics step old)"
-    return [
-        SensorChannel(
-            name if dim == 1 else f"{name}[{k}]",
-            "sensordata",
-            "sensordata",
-            "sensor",
-            name,
-            k,
-            0.0,
-            scale,
-            rule,
+    kind = int(m.sensor_type[s])
+    if cutoff > 0:
+        scale, rule = cutoff, f"/ cutoff {cutoff:g}"
+    elif kind in _SENSOR_SCALES:
+        words, scale = _SENSOR_SCALES[kind]
+        rule = f"/ {words}"
+    elif kind in _WEIGHT_SENSORS:
+        scale = float(m.body_mass.sum()) * 9.81 or 1.0
+        rule = f"/ the model's weight {scale:.4g} N"
+    else:
+        scale, rule = 1.0, "unscaled"
+    out = []
+    for k in range(dim):
+        start = float(data.sensordata[adr + k]) if data is not None else 0.0
+        words = f"(value - start {start:.4g}) {rule}" if start else f"value {rule}"
+        out.append(
+            SensorChannel(
+                name if dim == 1 else f"{name}[{k}]",
+                "sensordata",
+                "sensordata",
+                "sensor",
+                name,
+                k,
+                start,
+                scale,
+                words + " (one physics step old)",
+            )
         )
-        for k in range(dim)
-    ]
+    return out
 
 
-def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[SensorChannel]:
+def _actuator_velocity(m: mujoco.MjModel, i: int, speed: float) -> SensorChannel:
+    """The rate of actuator ``i``'s length, scaled as a hinge's qdot / speed would be if
+    the length's half range were pi (a length without a range: 1 m)."""
+    name = m.actuator(i).name
+    rng = length_range(m, i)
+    half = 0.5 * (rng[1] - rng[0]) if rng is not None else 1.0
+    scale = speed * half / math.pi
+    return SensorChannel(
+        name,
+        "actuator_velocity",
+        "actuator_velocity",
+        "actuator",
+        name,
+        0,
+        0.0,
+        scale,
+        f"length rate / {scale:.4g} (speed x half range / pi; one physics step old)",
+    )
+
+
+#: the motor kinds 'auto' senses by position (what sets a position, or a muscle's length)
+_POSITION_SENSED = ("position", "muscle")
+
+
+def _per_actuator(
+    m: mujoco.MjModel, config: ModelConfig, path: str, motors: list[Motor] | None
+) -> list[SensorChannel]:
+    """body.sensors 'auto', 'velocity' or 'position': one channel per actuator (a joint
+    once), its joint's qdot or q where it drives a joint, else its length's rate or its
+    length; a length without a known range is sensed by its rate (a thruster has none).
+    'auto' senses by position where the motor sets a position (a position actuator, a
+    servo) or is a muscle, by rate elsewhere (torque motors, thrusters)."""
+    out: list[SensorChannel] = []
+    seen: set[int] = set()
+    for i in range(m.nu):
+        trn, t = int(m.actuator_trntype[i]), int(m.actuator_trnid[i, 0])
+        if config.sensors == "auto":
+            mo = motors[i] if motors is not None else None
+            by_position = mo is not None and (mo.kind in _POSITION_SENSED or mo.servo)
+            want = "position" if by_position else "velocity"
+        else:
+            want = config.sensors
+        if trn in _JOINT_TRN and int(m.jnt_type[t]) in (_HINGE, _SLIDE):
+            if t in seen:
+                continue
+            seen.add(t)
+            position = want == "position" and (m.jnt_limited[t] or int(m.jnt_type[t]) == _HINGE)
+            out.append(
+                _joint_position(m, t, path)
+                if position
+                else _joint_velocity(m, t, config.speed, path)
+            )
+        elif want == "position" and length_range(m, i) is not None:
+            out.append(_actuator_length(m, i, path))
+        else:
+            out.append(_actuator_velocity(m, i, config.speed))
+    return out
+
+
+def _sensor_channels(
+    m: mujoco.MjModel,
+    config: ModelConfig,
+    path: str,
+    data: mujoco.MjData | None = None,
+    motors: list[Motor] | None = None,
+) -> list[SensorChannel]:
+    """The sensor channels ``config.sensors`` asks for (module docstring); ``data`` holds
+    the start state (the calibration of the model's own sensors), ``motors`` the motor
+    mapping ('auto' senses by it)."""
     choice = config.sensors
+    if choice in ("auto", "velocity", "position"):
+        return _per_actuator(m, config, path, motors)
     if choice in ("joint_velocity", "joint_position"):
         for i in range(m.nu):
             if int(m.actuator_trntype[i]) not in _JOINT_TRN:
                 trn = _TRN_NAMES.get(int(m.actuator_trntype[i]), "?")
                 raise ConfigError(
                     f"body.sensors = {choice!r} senses the actuated joints, but actuator "
-                    f"{m.actuator(i).name} of {path} drives a {trn}; choose 'actuator_length', "
-                    "'sensordata' or a list of names"
+                    f"{m.actuator(i).name} of {path} drives a {trn}; choose 'velocity' or "
+                    "'position' (one channel per actuator, whatever it drives)"
                 )
         joints = _actuated_joints(m)
         if choice == "joint_velocity":
@@ -675,9 +942,9 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
         if m.nsensor == 0:
             raise ConfigError(
                 f"body.sensors = 'sensordata', but {path} has no sensors of its own; choose "
-                "one of: 'joint_velocity', 'joint_position', 'actuator_length'"
+                "'velocity' or 'position' (one channel per actuator)"
             )
-        return [c for s in range(m.nsensor) for c in _model_sensor(m, s)]
+        return [c for s in range(m.nsensor) for c in _model_sensor(m, s, data)]
     out: list[SensorChannel] = []
     for entry in choice:
         kind, sep, name = entry.partition(":")
@@ -687,7 +954,7 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
                 raise ConfigError(
                     f"body.sensors: {path} has no sensor {entry!r}; {_valid_names(m)}"
                 )
-            out += _model_sensor(m, s)
+            out += _model_sensor(m, s, data)
         elif kind in ("joint_velocity", "joint_position"):
             j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             if j < 0:
@@ -696,33 +963,35 @@ def _sensor_channels(m: mujoco.MjModel, config: ModelConfig, path: str) -> list[
                 out.append(_joint_velocity(m, j, config.speed, path))
             else:
                 out.append(_joint_position(m, j, path))
-        elif kind == "actuator_length":
+        elif kind in ("actuator_length", "actuator_velocity"):
             i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
             if i < 0:
                 raise ConfigError(
                     f"body.sensors: {path} has no actuator {name!r}; {_valid_names(m)}"
                 )
-            out.append(_actuator_length(m, i, path))
+            out.append(
+                _actuator_length(m, i, path)
+                if kind == "actuator_length"
+                else _actuator_velocity(m, i, config.speed)
+            )
         else:
             raise ConfigError(f"body.sensors: {entry!r} is not a valid entry; {_valid_names(m)}")
     return out
 
 
-def describe_wiring(config: ModelConfig) -> list[str]:
-    """Lines saying what a run of ``config`` wires and keeps (``homeokinesis list --model``)."""
+def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
+    """Lines saying what a run of ``config`` wires and keeps (``homeokinesis list --model``);
+    with the run config ``run``, the physics and control interval in force too."""
     info = inspect_model(config)
     lines = [f"model {info.path} ({info.model_name or 'unnamed'}), sha256 {config.sha256}"]
-    scale = "" if config.motor_scale == 1 else f" (x body.motor_scale {config.motor_scale:g})"
-    lines.append(f"motors ({len(info.motors)}): y in [-1, 1] onto each actuator's ctrlrange{scale}")
+    lines.append(
+        f"motors ({len(info.motors)}, body.motors = {config.motors!r}, amplitude "
+        f"{config.amplitude:g}): ctrl = offset + gain * y, y in [-1, 1]"
+    )
     for i, mo in enumerate(info.motors):
-        rng = (
-            "none (ctrl = y, raw [-1, 1])"
-            if mo.ctrlrange is None
-            else f"[{mo.ctrlrange[0]:g}, {mo.ctrlrange[1]:g}]"
-        )
         lines.append(
-            f"  y{i:<3} {mo.name:<20} {mo.transmission} {mo.target:<20} ctrlrange {rng}"
-            f"{'' if mo.gear == 1 else f', gear {mo.gear:g}'}"
+            f"  y{i:<3} {mo.name:<20} {mo.kind:<8} {mo.transmission} {mo.target:<18} "
+            f"{mo.rule}{'' if mo.gear in (0, 1) else f', gear {mo.gear:g}'}"
         )
     lines.append(f"sensors ({len(info.sensors)}, body.sensors = {config.sensors!r}):")
     for i, s in enumerate(info.sensors):
@@ -730,11 +999,19 @@ def describe_wiring(config: ModelConfig) -> list[str]:
         lines.append(f"  x{i:<3} {s.name:<20} {what:<36} scale: {s.rule}")
     root = ", ".join(f"{n} ({t})" for n, t in info.root_joints) or "no joints"
     lines.append(
-        f"root body: {info.root_body}, joints: {root}; "
+        f"root body: {info.root_body} (body.root), joints: {root}; "
         + (
             "free-floating (move_body events work)"
             if info.free_root
             else "not free-floating (move_body events are refused)"
+        )
+    )
+    lines.append(
+        "start: "
+        + (
+            f"keyframe {info.keyframe} (body.keyframe = {config.keyframe!r})"
+            if info.keyframe is not None
+            else f"the model's default pose (body.keyframe = {config.keyframe!r})"
         )
     )
     if info.uses_model_floor:
@@ -745,9 +1022,17 @@ def describe_wiring(config: ModelConfig) -> list[str]:
     else:
         lines.append("floor: the world's (the model has none)")
     lines.append(
-        f"mass {info.total_mass:.4g} kg in {len(info.body_masses)} bodies; the run sets "
-        f"timestep, integrator and gravity (the file's gravity: {list(info.model_gravity)})"
+        f"mass {info.total_mass:.4g} kg in {len(info.body_masses)} bodies; the file's physics: "
+        f"timestep {info.model_timestep:g} s, integrator {info.model_integrator}, gravity "
+        f"{list(info.model_gravity)}"
     )
+    if run is not None:
+        w = run.world
+        lines.append(
+            f"physics in force: timestep {w.timestep:g} s, integrator {w.integrator}, gravity "
+            f"{w.gravity:g} m/s^2; control every {run.substeps} physics steps "
+            f"({run.substeps * w.timestep:g} s); rule {run.controller.rule}"
+        )
     if info.kept_options:
         kept = ", ".join(f"{k}={v}" for k, v in info.kept_options)
         lines.append(f"kept from the file's options: {kept}")
@@ -799,7 +1084,7 @@ class ModelFile(Robot):
         self._data: mujoco.MjData | None = None
         self._model: mujoco.MjModel | None = None
         self._motor_offset = np.array([mo.offset for mo in self.info.motors])
-        self._motor_gain = np.array([mo.gain for mo in self.info.motors]) * config.motor_scale
+        self._motor_gain = np.array([mo.gain for mo in self.info.motors])
         self._motor_tmp = np.empty(self.n_motors)
         self._sensor_tmp = np.empty(self.n_sensors)
 
@@ -835,6 +1120,11 @@ class ModelFile(Robot):
             setattr(spec.option, name, _copy(getattr(child.option, name)))
         for name in SIZE_FIELDS:
             setattr(spec, name, max(getattr(spec, name), getattr(child, name)))
+        for key in list(child.keys):  # the start state is set by start_state()
+            child.delete(key)
+        add_servos(child, list(self.info.motors))
+        _absolute_assets(child, cfg.path)
+        _match_visual(spec, child)
         yaw = cfg.start_yaw
         frame = spec.worldbody.add_frame(
             pos=[cfg.start_pos[0], cfg.start_pos[1], 0.0],
@@ -874,7 +1164,7 @@ class ModelFile(Robot):
             if s.array in ("qpos", "qvel"):
                 j = one(mujoco.mjtObj.mjOBJ_JOINT, s.element)
                 idx = model.jnt_qposadr[j] if s.array == "qpos" else model.jnt_dofadr[j]
-            elif s.array == "actuator_length":
+            elif s.array in ("actuator_length", "actuator_velocity"):
                 idx = one(mujoco.mjtObj.mjOBJ_ACTUATOR, s.element)
             else:
                 idx = model.sensor_adr[one(mujoco.mjtObj.mjOBJ_SENSOR, s.element)] + s.component
@@ -922,6 +1212,30 @@ class ModelFile(Robot):
         )
         self._root_pos = data.xpos[self.root_body_id]
         self._root_mat = data.xmat[self.root_body_id]
+
+    def start_state(self, data: mujoco.MjData) -> None:
+        """The keyframe's state (``body.keyframe``), its free joints placed by the start
+        frame (``start_pos``, ``start_yaw``); nothing without a keyframe (``qpos0``)."""
+        info = self.info
+        if info.keyframe is None:
+            return
+        q = np.array(info.start_qpos)
+        yaw = self.config.start_yaw
+        c, s = math.cos(yaw), math.sin(yaw)
+        turn = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        for a in info.free_joints:  # a free joint's qpos is in world coordinates
+            x, y = q[a], q[a + 1]
+            q[a] = c * x - s * y + self.config.start_pos[0]
+            q[a + 1] = s * x + c * y + self.config.start_pos[1]
+            quat = np.empty(4)
+            mujoco.mju_mulQuat(quat, turn, q[a + 3 : a + 7])
+            q[a + 3 : a + 7] = quat
+        data.qpos[self.qpos_slice] = q
+        data.qvel[self.qvel_slice] = info.start_qvel
+        for a, act in zip(self._ctrl_index, info.start_act):
+            if act:
+                adr = int(self._model.actuator_actadr[a])
+                data.act[adr : adr + len(act)] = act
 
     def read_sensors(self, data: mujoco.MjData, out: np.ndarray) -> None:
         """Write ``out: (n_sensors,)``: x = (value - offset) / scale per channel."""
@@ -1034,6 +1348,47 @@ class ModelFile(Robot):
         }
 
 
+def _absolute_assets(child: mujoco.MjSpec, path: str) -> None:
+    """Give every mesh, texture, height field and skin of ``child`` its file's absolute
+    path, so that the world's model.xml loads on its own from any working directory."""
+    here = Path(path).parent
+    for items, folder in (
+        (child.meshes, child.meshdir),
+        (child.skins, child.meshdir),
+        (child.hfields, child.meshdir),
+        (child.textures, child.texturedir),
+    ):
+        for item in items:
+            if getattr(item, "file", ""):
+                item.file = str((here / folder / item.file).resolve())
+            if hasattr(item, "cubefiles") and any(item.cubefiles):
+                item.cubefiles = [
+                    str((here / folder / f).resolve()) if f else "" for f in item.cubefiles
+                ]
+    child.meshdir = ""
+    child.texturedir = ""
+
+
+_VISUAL_PARTS = ("global_", "quality", "headlight", "map", "scale", "rgba")
+
+
+def _match_visual(spec: mujoco.MjSpec, child: mujoco.MjSpec) -> None:
+    """Give ``child`` the world's visual settings: attaching keeps the world's anyway, and
+    says so in a UserWarning for each that differs (gymnasium's models: znear)."""
+    for part in _VISUAL_PARTS:
+        ours, theirs = getattr(spec.visual, part), getattr(child.visual, part)
+        for name in dir(ours):
+            if name.startswith("_"):
+                continue
+            value = getattr(ours, name)
+            if callable(value):
+                continue
+            try:
+                setattr(theirs, name, _copy(value))
+            except (AttributeError, TypeError):
+                pass  # read-only
+
+
 def _copy(value: Any) -> Any:
     return value.copy() if isinstance(value, np.ndarray) else value
 
@@ -1070,6 +1425,8 @@ def _model_controller() -> Any:
 #: applied by :func:`model_scenario` before any --set. Empty: the three Gymnasium models
 #: measured all come alive with the defaults.
 MODEL_DEFAULTS: dict[str, tuple[str, dict[str, Any]]] = {}
+#: the control interval a model file's run asks for, s (rounded to the file's steps)
+CONTROL_INTERVAL = 0.01
 
 
 def model_scenario(path: str) -> Any:
@@ -1088,11 +1445,22 @@ def model_scenario(path: str) -> Any:
     model = ModelConfig(path=path)
     info = inspect_model(model)
     camera = round(min(20.0, max(1.5, 3.5 * info.extent)), 2)
+    # the file's physics: its timestep, integrator and gravity (its other options are
+    # kept by attach); the control interval is the nearest whole number of its steps to
+    # the runs' 0.01 s
+    timestep = info.model_timestep
+    substeps = max(1, round(CONTROL_INTERVAL / timestep))
     cfg = RunConfig(
         scenario=f"model-{Path(model.path).stem}",
         body=model,
         agents=(Placement(prefix="body0"),),
-        world=WorldConfig(camera_distance=camera),
+        world=WorldConfig(
+            camera_distance=camera,
+            timestep=timestep,
+            integrator=info.model_integrator,
+            gravity=info.model_gravity[2],
+        ),
+        control_interval=substeps * timestep,
         controller=_model_controller(),
     )
     for key, value in MODEL_DEFAULTS.get(model.sha256, ("", {}))[1].items():
@@ -1139,6 +1507,12 @@ ROBOT = RobotEntry(
     parse=_parse,
     parse_help="the path of a MuJoCo model file (.xml)",
     check=_check,
+    rule_defaults={
+        # DEP learns from the sensors' velocities and wants position-like sensors and
+        # position targets (Der & Martius 2015), as the snake's DEP does: joint angles and
+        # tendon lengths by their ranges, and servos over torque motors
+        "dep": {"body.sensors": "position", "body.torque_servo": "on"},
+    },
     metrics="homeokinesis.analysis.metrics:model_run_metrics",
     metric_columns="homeokinesis.analysis.metrics:model_metric_columns",
     thresholds="homeokinesis.analysis.metrics:MODEL_THRESHOLDS",

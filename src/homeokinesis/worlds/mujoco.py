@@ -73,7 +73,7 @@ class MujocoWorld(World):
         )
         self.spec, self.model = build_world(self.robots, world)
         self.data = mujoco.MjData(self.model)
-        mujoco.mj_forward(self.model, self.data)
+        self._start()
         self._obstacle_geoms = {
             o.name: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, o.name)
             for o in world.obstacles
@@ -102,6 +102,11 @@ class MujocoWorld(World):
         with its derived quantities computed (``mj_forward``). What events changed in the
         model (obstacles) stays."""
         mujoco.mj_resetData(self.model, self.data)
+        self._start()
+
+    def _start(self) -> None:
+        for robot in self.robots:
+            robot.start_state(self.data)
         mujoco.mj_forward(self.model, self.data)
 
     # ---- the hot loop's callables ------------------------------------------------------
