@@ -5,36 +5,53 @@
 element name prefixed by the agent's prefix (``body0/hip_1``), and wires it to the
 controller by these rules (``homeokinesis list --model FILE`` prints the result):
 
-Motors
-    Every actuator of the model, in the model's order. The controller's y in [-1, 1] is
-    mapped linearly onto the actuator's ``ctrlrange``: ``ctrl = mid + y * half`` with
-    ``mid``, ``half`` the range's centre and half-width. An actuator without a ctrlrange
-    (``ctrllimited`` false) gets ``ctrl = y``, the raw [-1, 1]. ``body.motor_scale``
-    (default 1) narrows every range about its centre: ``ctrl = mid + motor_scale * y *
-    half``, for bodies whose actuators are too strong for what one wants to see. A model
-    without actuators is refused.
+Motors (``body.motors``)
+    Every actuator of the model, in the model's order, mapped by its kind
+    (:mod:`homeokinesis.robots.actuators` says how each kind is told and driven):
+    position actuators get targets about the start pose within their joint's or tendon's
+    own range (``body.amplitude`` of half the range, default 0.5); torque motors a torque
+    scaled to the body, or, with ``body.torque_servo`` ('auto': for a free-floating body
+    that starts from a keyframe, such as go2 and h1; 'on' under DEP), a position servo
+    over them; muscles their activation on [0, 1]; thrusters a thrust about the one that
+    carries the body's weight. ``body.motors = "ctrlrange"`` maps every actuator onto its
+    whole ctrlrange instead (``ctrl = mid + motor_scale * y * half``; without a ctrlrange
+    ``ctrl = motor_scale * y``). A model without actuators is refused.
 
 Sensors (``body.sensors``)
-    * ``"joint_velocity"`` (default): the velocity of each actuated joint (the joint of
+    * ``"auto"`` (default): one channel per actuator (a joint once), by its kind: the
+      position of what a position actuator, a servo or a muscle moves (its joint's angle
+      or its length, by its range), the rate of what a torque motor or a thruster moves;
+    * ``"position"`` (DEP's default, as position-like sensors are what DEP wants) and
+      ``"velocity"``: every actuator that way (a length without a known range, such as a
+      thruster's, by its rate);
+    * ``"joint_velocity"``: the velocity of each actuated joint (the joint of
       every actuator with a joint transmission, in actuator order, each joint once),
       ``x = qdot / model.speed`` (rad/s for hinges, m/s for slides; default 10), so that
-      x is of order 1 for joints that swing at a few rad/s;
+      x is of order 1 for joints that swing at a few rad/s; a length's rate is scaled as
+      if its half range were pi (``actuator_velocity``);
     * ``"joint_position"``: the position of each actuated joint, its range mapped onto
       [-1, 1]: ``x = (q - mid) / half``; a hinge without range is divided by pi
       (``x = q / pi``, one turn each way is +-1), a slide without range is refused;
     * ``"actuator_length"``: each actuator's length (``gear * q`` for a joint
       transmission), its range mapped onto [-1, 1]: the actuator's ``lengthrange`` where
       MuJoCo has one, else ``gear`` times the joint's range (a hinge without range:
-      ``gear * pi``); anything else is refused;
-    * ``"sensordata"``: every component of the model's own sensors, each divided by its
-      ``cutoff`` where it has one, else unscaled. MuJoCo evaluates sensors at the start of
-      a physics step, so these values are one physics step (``world.timestep``) old;
+      ``gear * pi``), else the tendon's range or the targets a position actuator reaches;
+    * ``"sensordata"``: every component of the model's own sensors, calibrated at the
+      start state: ``(value - start) / scale``, the scale its ``cutoff`` where it has one,
+      else one by its type (g for accelerometers, pi rad/s for gyros, the model's weight
+      for forces, ...). MuJoCo evaluates sensors at the start of a physics step, so these
+      values are one physics step old;
     * a list of names: a bare name is one of the model's sensors (all its components,
-      scaled as for ``"sensordata"``); ``joint_velocity:J``, ``joint_position:J`` and
-      ``actuator_length:A`` name one joint or actuator, scaled as above.
+      scaled as for ``"sensordata"``); ``joint_velocity:J``, ``joint_position:J``,
+      ``actuator_length:A`` and ``actuator_velocity:A`` name one joint or actuator.
 
     joint_velocity, joint_position and joint transmissions of actuator_length are read
     from ``data.qvel`` / ``data.qpos``, current at the control step (as the snake's).
+
+Start (``body.keyframe``)
+    The keyframe named ``home`` if the file has one ('auto'), a keyframe by name or index,
+    or ``none`` (the model's default pose); its free joints are placed by ``start_pos``
+    and ``start_yaw``. Resets return to it.
 
 Names
     Elements without a name are named before attaching, so that every one the runner
@@ -43,8 +60,10 @@ Names
     ``body{i}`` (``i`` counting the elements of that kind in the file, from 0; bodies from 1).
 
 Physics
-    The run sets ``timestep``, ``integrator`` and ``gravity`` (``world.timestep``,
-    ``world.integrator``, ``world.gravity``), whatever the file says; every other option
+    The file's ``timestep``, ``integrator`` and ``gravity`` are the run's defaults
+    (``world.timestep``, ``world.integrator``, ``world.gravity``; a ``--set`` of them
+    wins) and the control interval is the nearest whole number of the file's steps to
+    0.01 s (``homeokinesis list --model`` and meta.json say it); every other option
     of the model is kept (:data:`MODEL_OPTIONS`: fluid ``density`` and ``viscosity``,
     ``wind``, solver settings, flags, contact overrides), and the larger of the world's
     and the model's sizes (``memory``, ``nuser_*``, ...). The compiler settings of the
@@ -60,9 +79,9 @@ Floor
     agents only the first keeps the model's floor. The model's own skybox is dropped when
     the world draws one; its lights and cameras are kept (prefixed).
 
-Root
-    The root body is the first body in the model's world body that has joints (else the
-    first body). Its position (``root_x``, ``root_y``, ``root_z``, m) and the vertical
+Root (``body.root``)
+    The root body is the top body (a child of the world body) of the tree that most
+    actuators act on: a loose object in the scene (the hand's cube) is scenery. Its position (``root_x``, ``root_y``, ``root_z``, m) and the vertical
     component of its z axis (``root_up``: 1 upright, -1 upside down) are the logged
     observables. A root whose first joint is a free joint makes the model free-floating:
     scripted ``move_body`` events place it (refused at config time otherwise).
