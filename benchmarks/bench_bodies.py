@@ -1,0 +1,243 @@
+"""Real robots with every rule at its defaults: does each run, stay physical, come alive?
+
+Runs every model of ``../shared/models`` (Menagerie's go2, h1, panda, shadow hand, x2;
+myo_sim's elbow, hand and legs) and dm_control's suite quadruped, walker, humanoid and
+cheetah with each rule at its defaults, ``--steps`` control steps, for each seed, one
+after the other (``homeokinesis run FILE --quiet``), then reads each run directory from
+disk and writes the table of docs/real-robots.md and one picture per model (its last
+logged pose, rendered off-screen) into ``--pictures``.
+
+Per run, from the logs (the definitions of issue 20):
+
+- resets: MuJoCo's own resets of an unstable simulation, counted where the logged
+  ``time`` does not advance by one control interval (it jumps back to 0);
+- warnings: MuJoCo's warning counters at the end (mujoco_warnings.json), summed;
+- non-finite: metrics.json's ``nonfinite_params``;
+- active: the share of logged steps at which the actuated joints (hinges and slides
+  that actuators drive, or all the model's joints) move faster than 0.1 rad/s (or m/s)
+  in their mean absolute velocity, from ``qpos`` differences;
+- alive late: whether they still move, by the same test, at any step of the last 5 000;
+- chatter: the share of (step, motor) pairs where y changes sign with a jump larger
+  than 1, and the largest share of one motor;
+- saturation: the share of (step, motor) pairs with |y| > 0.99;
+- upside down: the share of steps with the root's z axis pointing down (root_up < 0),
+  for free-floating bodies; off floor: the share with the root above 1.5 times its
+  lowest logged height, a stand-in for "above its lying height";
+- path: the root's path length in the horizontal plane, m (resets left out).
+
+Resumable: a run directory that holds metrics.json is read, not run again.
+
+    .venv/bin/python benchmarks/bench_bodies.py --steps 20000 --seeds 0-2 \\
+        --root ~/hk-bodies --out docs/real-robots-table.md --pictures docs/images/bodies
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "models"
+MODELS = {
+    "go2 (Menagerie unitree_go2)": "menagerie/unitree_go2/scene.xml",
+    "h1 (Menagerie unitree_h1)": "menagerie/unitree_h1/scene.xml",
+    "panda (Menagerie franka_emika_panda)": "menagerie/franka_emika_panda/scene.xml",
+    "shadow hand (Menagerie shadow_hand, right)": "menagerie/shadow_hand/scene_right.xml",
+    "x2 (Menagerie skydio_x2)": "menagerie/skydio_x2/scene.xml",
+    "myo elbow (myo_sim elbow 2dof6muscles)": "myo_sim/elbow/myoelbow_2dof6muscles.xml",
+    "myo hand (myo_sim hand)": "myo_sim/hand/myohand.xml",
+    "myo legs (myo_sim leg)": "myo_sim/leg/myolegs.xml",
+    "quadruped (dm_control suite)": "dm:quadruped",
+    "walker (dm_control suite)": "dm:walker",
+    "humanoid (dm_control suite)": "dm:humanoid",
+    "cheetah (dm_control suite)": "dm:cheetah",
+}
+RULES = ("homeokinetic", "sox", "dep")
+
+
+def model_file(where: str) -> Path:
+    if where.startswith("dm:"):
+        spec = importlib.util.find_spec("dm_control")
+        if spec is None or not spec.submodule_search_locations:
+            raise SystemExit("dm-control is not installed (pip install -e '.[dev]')")
+        return Path(spec.submodule_search_locations[0]) / "suite" / f"{where[3:]}.xml"
+    return SHARED / where
+
+
+def run(path: Path, rule: str, seed: int, steps: int, out: Path) -> None:
+    if (out / "metrics.json").is_file():
+        return
+    if out.exists():
+        subprocess.run(["rm", "-rf", str(out)], check=True)
+    cmd = [
+        sys.executable,
+        "-m",
+        "homeokinesis.cli",
+        "run",
+        str(path),
+        "--steps",
+        str(steps),
+        "--seed",
+        str(seed),
+        "--set",
+        f"controller.rule={rule}",
+        "--quiet",
+        "--out",
+        str(out),
+    ]
+    done = subprocess.run(cmd, capture_output=True, text=True)
+    if done.returncode:
+        (out.parent / f"{out.name}.failed").write_text(done.stderr)
+
+
+def row(run_dir: Path) -> dict:
+    from homeokinesis.analysis.logs import read_meta, read_stream
+
+    if not (run_dir / "metrics.json").is_file():
+        failed = run_dir.parent / f"{run_dir.name}.failed"
+        why = failed.read_text().strip().splitlines()[-1] if failed.is_file() else "missing"
+        return {"runs": False, "why": why}
+    meta = read_meta(run_dir)
+    sig = read_stream(run_dir, "signals", verify=False)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    warnings = json.loads((run_dir / "mujoco_warnings.json").read_text())
+    agent = meta["agents"][0]
+    prefix = agent["prefix"]
+    dt = float(meta["control_interval"]) * int(meta["log_every"])
+    time = sig["time"]
+    resets = np.flatnonzero(np.diff(time) < 0.5 * dt)
+    good = np.ones(len(time) - 1, bool)
+    good[resets] = False
+    y = np.array([sig[f"{prefix}/y{k}"] for k in range(agent["n_motors"])])
+    jump = (np.sign(y[:, 1:]) != np.sign(y[:, :-1])) & (np.abs(np.diff(y, axis=1)) > 1)
+    jump = jump[:, good]
+    char = agent.get("characterization", {})
+    cols = [j["qpos_column"] for j in char.get("joints", [])]
+    if not cols:
+        cols = [c for c in sig if c.startswith("qpos")]
+    q = np.array([sig[c] for c in cols])
+    speed = np.abs(np.diff(q, axis=1)).mean(axis=0) / dt
+    speed = np.where(good, speed, 0.0)
+    moving = speed > 0.1
+    late = max(1, len(moving) - 5000 // int(meta["log_every"]))
+    out = {
+        "runs": True,
+        "resets": len(resets),
+        "warnings": int(sum(warnings.values())),
+        "nonfinite": int(metrics["agents"][prefix].get("nonfinite_params", 0)),
+        "active": float(moving[good].mean()) if good.any() else 0.0,
+        "alive_late": bool(moving[late:].any()),
+        "chatter": float(jump.mean()) if jump.size else 0.0,
+        "chatter_max": float(jump.mean(axis=1).max()) if jump.size else 0.0,
+        "saturation": float((np.abs(y) > 0.99).mean()),
+    }
+    if char.get("free_root"):
+        up, z = sig[f"{prefix}/root_up"], sig[f"{prefix}/root_z"]
+        xy = np.stack([sig[f"{prefix}/root_x"], sig[f"{prefix}/root_y"]])
+        step = np.hypot(*np.diff(xy, axis=1))
+        out["upside_down"] = float((up < 0).mean())
+        out["off_floor"] = float((z > 1.5 * z.min()).mean()) if z.min() > 0 else float("nan")
+        out["path"] = float(step[good].sum())
+    return out
+
+
+def picture(run_dir: Path, target: Path) -> None:
+    """The run's last logged pose, rendered from its own model.xml, as a PNG."""
+    import imageio.v3 as iio
+    import mujoco
+
+    from homeokinesis.analysis.logs import read_stream
+
+    sig = read_stream(run_dir, "signals", verify=False)
+    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
+    data = mujoco.MjData(model)
+    data.qpos[:] = [sig[f"qpos{k}"][-1] for k in range(model.nq)]
+    mujoco.mj_forward(model, data)
+    with mujoco.Renderer(model, 240, 320) as r:
+        cam = mujoco.MjvCamera()
+        mujoco.mjv_defaultFreeCamera(model, cam)
+        cam.lookat[:] = data.subtree_com[1]
+        cam.distance = max(1.0, 2.5 * float(model.stat.extent) / 2)
+        cam.elevation, cam.azimuth = -20.0, 120.0
+        r.update_scene(data, cam)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        iio.imwrite(target, r.render())
+
+
+def fmt(values: list[float], pct: bool = True) -> str:
+    v = [x for x in values if x == x]
+    if not v:
+        return "-"
+    if pct:
+        return f"{100 * min(v):.1f}-{100 * max(v):.1f} %" if len(v) > 1 else f"{100 * v[0]:.1f} %"
+    return f"{min(v):.3g}-{max(v):.3g}" if len(v) > 1 else f"{v[0]:.3g}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--steps", type=int, default=20000)
+    ap.add_argument("--seeds", default="0-2")
+    ap.add_argument("--root", default=os.path.expanduser("~/hk-bodies"))
+    ap.add_argument("--out", default=None, help="write the markdown table here")
+    ap.add_argument("--pictures", default=None, help="a folder for one PNG per model")
+    ap.add_argument("--only", default=None, help="a comma list of model names' first words")
+    args = ap.parse_args()
+    a, _, b = args.seeds.partition("-")
+    seeds = list(range(int(a), int(b or a) + 1))
+    root = Path(args.root)
+    root.mkdir(parents=True, exist_ok=True)
+    names = list(MODELS)
+    if args.only:
+        keep = args.only.split(",")
+        names = [n for n in names if n.split(" (")[0] in keep]
+    lines = [
+        "| model | rule | runs | resets | warnings | non-finite | active | alive late | "
+        "chatter (max motor) | saturation | upside down | off floor | path m |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in names:
+        path = model_file(MODELS[name])
+        slug = name.split(" (")[0].replace(" ", "_")
+        for rule in RULES:
+            rows = []
+            for seed in seeds:
+                out = root / f"{slug}-{rule}-s{seed}-{args.steps}"
+                run(path, rule, seed, args.steps, out)
+                rows.append(row(out))
+                print(slug, rule, seed, rows[-1], flush=True)
+            ok = [r for r in rows if r["runs"]]
+            if args.pictures and ok and rule == "homeokinetic":
+                picture(
+                    root / f"{slug}-{rule}-s{seeds[0]}-{args.steps}",
+                    Path(args.pictures) / f"{slug}.png",
+                )
+            if not ok:
+                lines.append(f"| {name} | {rule} | no: {rows[0]['why']} |" + " |" * 10)
+                continue
+
+            def col(key: str, rows: list[dict] = ok) -> list[float]:
+                return [r[key] for r in rows if key in r]
+
+            lines.append(
+                f"| {name} | {rule} | {len(ok)}/{len(rows)} | {sum(col('resets'))} | "
+                f"{sum(col('warnings'))} | {sum(col('nonfinite'))} | {fmt(col('active'))} | "
+                f"{sum(col('alive_late'))}/{len(ok)} | {fmt(col('chatter'))} "
+                f"({fmt(col('chatter_max'))}) | {fmt(col('saturation'))} | "
+                f"{fmt(col('upside_down'))} | {fmt(col('off_floor'))} | "
+                f"{fmt(col('path'), pct=False)} |"
+            )
+    table = "\n".join(lines)
+    print(table)
+    if args.out:
+        Path(args.out).write_text(table + "\n")
+
+
+if __name__ == "__main__":
+    main()
