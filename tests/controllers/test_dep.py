@@ -264,9 +264,12 @@ class DeprlReference:
         buffer_size=200,
         normalization="independent",
         regularization=32.0,
+        independent_axis="columns",
         sign=-1.0,
     ):
         self.m = m
+        self.t = 0
+        self.axis = independent_axis
         self.kw = dict(
             kappa=kappa,
             tau=tau,
@@ -294,41 +297,43 @@ class DeprlReference:
         )
         self.buffer.append(self.xs.copy())
         b, td = list(self.buffer), k["td"]
+        r = 10.0 ** -k["reg"]
         if len(b) > 2 + td:
             C = np.zeros((self.m, self.m))
-            for s in range(2, min(len(b) - td, k["tau"])):
+            # the window is bounded by the step counter, not by the buffer's length
+            for s in range(2, min(self.t - td, k["tau"])):
                 chi = b[-s] - b[-s - 1]
                 v = b[-s - td] - b[-s - 1 - td]
                 C += np.outer(self.M @ chi, v)
             Rm = C @ self.M.T
             if k["norm"] == "independent":
-                Cn = np.array(
-                    [
-                        C[j] * k["kappa"] / (np.linalg.norm(Rm[j]) + 10 ** -k["reg"])
-                        for j in range(self.m)
-                    ]
-                )
+                f = np.array([k["kappa"] / (np.linalg.norm(Rm[j]) + r) for j in range(self.m)])
+                Cn = C * f[None, :] if self.axis == "columns" else C * f[:, None]
             elif k["norm"] == "global":
-                Cn = k["kappa"] * C / (np.linalg.norm(Rm) + k["reg"])
+                Cn = k["kappa"] * C / (np.linalg.norm(Rm) + r)
             else:
                 Cn = C
             self.C, self.Cn = C, Cn
             self.Cb = self.Cb - np.clip(k["bias_rate"] * self.y, -0.05, 0.05) - 0.001 * self.Cb
         q = self.Cn @ self.xs
-        nq = np.linalg.norm(q)
-        q = q / nq if nq > 0 else q * 0
+        q = q / (np.linalg.norm(q) + r)
         self.y = np.clip(np.tanh(k["kappa"] * q + self.Cb), -1, 1)
+        self.t += 1
         return self.y
 
 
-@pytest.mark.parametrize("normalization", ["independent", "global", "none"])
+@pytest.mark.parametrize(
+    "normalization,axis",
+    [("independent", "columns"), ("independent", "rows"), ("global", "columns"), ("none", "rows")],
+)
 @pytest.mark.parametrize("time_dist,s4avg", [(1, 1), (5, 2), (1, 2), (5, 1)])
-def test_deprl_against_reference(normalization, time_dist, s4avg):
+def test_deprl_against_reference(normalization, axis, time_dist, s4avg):
     n, m = 5, 4
     kw = dict(
         time_dist=time_dist,
         s4avg=s4avg,
         normalization=normalization,
+        independent_axis=axis,
         kappa=2.0,
         bias_rate=0.01,
         tau=12,
@@ -362,8 +367,12 @@ def test_deprl_defaults_and_start():
     for _ in range(7):  # the buffer holds <= 2 + time_dist = 7 vectors: no learning, y = 0
         assert not np.any(c.step(rng.uniform(-1, 1, 3)))
     assert not np.any(c.C) and c.stats()["q_norm"] == 0
+    # at t = 7 the window s = 2 .. min(t - time_dist, tau) - 1 is still empty: a learning
+    # step (the bias learns) with C = 0; at t = 8 it holds one term
     c.step(rng.uniform(-1, 1, 3))
-    assert np.any(c.C) and c.learned_steps == 1
+    assert not np.any(c.C) and c.learned_steps == 1
+    c.step(rng.uniform(-1, 1, 3))
+    assert np.any(c.C) and c.learned_steps == 2
     with pytest.raises(ConfigError, match="n_sensors = 2 < n_motors = 3"):
         DEP(2, 3, variant="deprl")
 

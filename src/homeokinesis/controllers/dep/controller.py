@@ -131,6 +131,8 @@ from homeokinesis.errors import ConfigError
 
 VARIANTS = ("lpzrobots", "deprl")
 NORMALIZATIONS = ("independent", "global", "none")
+INDEPENDENT_AXES = ("columns", "rows")
+GLOBAL_SCOPES = ("member", "batch")
 LEARNING_RULES = ("norm", "plain")
 MODELS = ("negative-identity", "identity")
 
@@ -150,7 +152,17 @@ LPZ_ONLY = (
     "init_feedback_strength",
     "init_model",
 )
-DEPRL_ONLY = ("kappa", "tau", "bias_rate", "time_dist", "buffer_size", "normalization", "model")
+DEPRL_ONLY = (
+    "kappa",
+    "tau",
+    "bias_rate",
+    "time_dist",
+    "buffer_size",
+    "normalization",
+    "independent_axis",
+    "global_scope",
+    "model",
+)
 
 
 def _indnorm_code(indnorm: int) -> int:
@@ -182,7 +194,7 @@ class DEPConfig:
     )
     regularization: float | None = param(
         None,
-        "10^-regularization regularises the norms of C (deprl global: added as it is); "
+        "10^-regularization regularises the norms of C (and, deprl, of q = C x); "
         "default: the variant's (lpzrobots 12, deprl 32)",
         ge=0.0,
         le=300.0,
@@ -222,7 +234,9 @@ class DEPConfig:
     kappa: float = param(
         100.0, "deprl: gain in y = tanh(kappa q/|q| + h)", gt=0.0, le=SETTING_LIMIT
     )
-    tau: int = param(20, "deprl: window of the sum forming C, steps", ge=3)
+    tau: int = param(
+        20, "deprl: window of the sum forming C, steps (buffer_size >= tau + time_dist)", ge=3
+    )
     bias_rate: float = param(2e-5, "deprl: learning rate of the bias h (negative: h = 0)")
     time_dist: int = param(5, "deprl: steps from v to chi", ge=0, le=1_000_000)
     buffer_size: int = param(
@@ -230,8 +244,22 @@ class DEPConfig:
     )
     normalization: str = param(
         "independent",
-        "deprl: normalisation of C: independent (per motor row), global or none",
+        "deprl: normalisation of C with R = C M^T: independent (a factor per row of R), "
+        "global (one factor, the norm of R) or none",
         choices=NORMALIZATIONS,
+    )
+    independent_axis: str = param(
+        "columns",
+        "deprl independent: the factor kappa/(|R_j| + 10^-regularization) of row j of R "
+        "scales column j of C (columns: DEP-RL's code, its published results) or row j "
+        "(rows, as LpzRobots normalises)",
+        choices=INDEPENDENT_AXES,
+    )
+    global_scope: str = param(
+        "member",
+        "deprl global: the norm of each controller's R (member), or of all members' at "
+        "once in a Batched (batch: DEP-RL's code, whose environments share one norm)",
+        choices=GLOBAL_SCOPES,
     )
     model: str = param("negative-identity", "deprl: M = -I (muscles shorten) or +I", choices=MODELS)
 
@@ -262,10 +290,11 @@ class DEPConfig:
                     f"timedist + s4delay = {self.timedist + self.s4delay} reaches past the "
                     "ring of 150 steps; it must be <= 149 while eps_a != 0"
                 )
-        elif self.buffer_size < self.time_dist + 3:
+        elif self.buffer_size < self.tau + self.time_dist:
             raise ConfigError(
-                f"buffer_size = {self.buffer_size} never holds more than 2 + time_dist = "
-                f"{2 + self.time_dist} vectors: DEP would never learn"
+                f"buffer_size = {self.buffer_size} is shorter than tau + time_dist = "
+                f"{self.tau + self.time_dist}, how far back DEP-RL's window reads (its code "
+                "raises an IndexError then); raise buffer_size or lower tau or time_dist"
             )
 
 
@@ -335,7 +364,6 @@ class DEP(KernelController):
         par[K.P_GAIN] = cfg.kappa if deprl else cfg.synboost
         par[K.P_NORM] = K.NORM_CODES[cfg.normalization] if deprl else _indnorm_code(cfg.indnorm)
         par[K.P_REG] = 10.0 ** -float(cfg.regularization)
-        par[K.P_REG_RAW] = cfg.regularization
         par[K.P_TIMEDIST] = cfg.time_dist if deprl else cfg.timedist
         par[K.P_BIAS] = cfg.bias_rate if deprl else cfg.eps_h
         par[K.P_EPS_A] = cfg.eps_a
@@ -344,6 +372,8 @@ class DEP(KernelController):
         par[K.P_RULE] = K.RULE_CODES[cfg.learning_rule]
         par[K.P_TAU] = cfg.tau
         par[K.P_SIGN] = -1.0 if cfg.model == "negative-identity" else 1.0
+        par[K.P_AXIS] = K.AXIS_CODES[cfg.independent_axis]
+        par[K.P_SCOPE] = K.SCOPE_CODES[cfg.global_scope]
         return par
 
     def _allocate(self, layout: dict[str, tuple[int, int]], ist_size: int) -> None:

@@ -118,7 +118,6 @@ OFFSET_SLOTS = {
     P_GAIN,  # lpzrobots: synboost; deprl: kappa
     P_NORM,  # normalisation code, NORM_CODES
     P_REG,  # 10^-regularization
-    P_REG_RAW,  # regularization itself (deprl "global" adds it as it is)
     P_TIMEDIST,  # lpzrobots: real timedist; deprl: integer time_dist
     P_BIAS,  # lpzrobots: eps_h; deprl: bias_rate (negative: the bias is held at 0)
     P_EPS_A,  # lpzrobots: eps_a
@@ -127,11 +126,15 @@ OFFSET_SLOTS = {
     P_RULE,  # lpzrobots: 0 DEPNormRule, 1 DEPRule
     P_TAU,  # deprl
     P_SIGN,  # deprl: the sign of M = +-I
-) = range(13)
-PAR_SIZE = 13
+    P_AXIS,  # deprl independent: AXIS_CODES (what the factor of row j of R scales)
+    P_SCOPE,  # deprl global: SCOPE_CODES (whose R the norm is taken over)
+) = range(14)
+PAR_SIZE = 14
 
 NORM_CODES = {"global": 0, "independent": 1, "none": 2}
 RULE_CODES = {"norm": 0, "plain": 1}
+AXIS_CODES = {"columns": 0, "rows": 1}
+SCOPE_CODES = {"member": 0, "batch": 1}
 
 # stats, in this order (deprl adds q_norm)
 S_CHI, S_V, S_C, S_CU, S_Q = range(5)
@@ -261,9 +264,111 @@ def _wrap(index: int, size: int) -> int:
     return index + size if index < 0 else index
 
 
+@nb.njit(inline="always", **JIT)
+def _deprl_learns(ist, par, t, learn) -> bool:
+    """Variant deprl learns at step t once the buffer holds more than 2 + time_dist."""
+    return learn and min(t + 1, ist[I_BUFSIZE]) > 2 + int(par[P_TIMEDIST])
+
+
+@nb.njit(inline="always", **JIT)
+def _deprl_window(buf, ist, par, t) -> None:
+    """Variant deprl at step t: the window sum C into C_update_new, |chi_2|, |v_2| into
+    the stats. It reads only the buffer's earlier entries (the newest dx is not used),
+    so it gives the same before or after this step's entry goes in.
+
+    C = sum_{s=2}^{top-1} (M chi_s) v_s^T, top = min(t - time_dist, tau) (the step
+    counter bounds it, not the buffer's length), chi_s = b[-s] - b[-s-1] at slot
+    p - s + 1, v_s = b[-s-td] - b[-s-1-td] at slot p - s - td + 1 (mod size, p = t mod
+    size the newest); buffer_size >= tau + time_dist (validated) keeps them in the
+    buffer. Each entry summed over s in order; four columns at a time in registers,
+    over the runs of s in which neither slot wraps around (three at most).
+    """
+    n = U(ist[I_N])
+    m = U(ist[I_M])
+    mi = ist[I_M]
+    oX = ist[O_XR]
+    ost = U(ist[O_STATS])
+    ocun = U(ist[O_CUN])
+    size = ist[I_BUFSIZE]
+    p = t % size
+    td = int(par[P_TIMEDIST])
+    sign = par[P_SIGN]
+    top = min(t - td, int(par[P_TAU]))
+    rk = ocun
+    for i in range(m):
+        j = U0
+        while j + U4 <= m:
+            a0 = a1 = a2 = a3 = 0.0
+            s = 2
+            while s < top:
+                sc = _wrap(p - s + 1, size)
+                sv = _wrap(p - s - td + 1, size)
+                run = min(top - s, sc + 1, sv + 1)
+                oc = U(oX + sc * mi) + i
+                ovs = U(oX + sv * mi) + j
+                for _s in range(run):
+                    c = sign * buf[oc]
+                    a0 += c * buf[ovs]
+                    a1 += c * buf[ovs + U1]
+                    a2 += c * buf[ovs + U2]
+                    a3 += c * buf[ovs + U3]
+                    oc -= m
+                    ovs -= m
+                s += run
+            buf[rk + j] = a0
+            buf[rk + j + U1] = a1
+            buf[rk + j + U2] = a2
+            buf[rk + j + U3] = a3
+            j += U4
+        while j < m:
+            a0 = 0.0
+            s = 2
+            while s < top:
+                sc = _wrap(p - s + 1, size)
+                sv = _wrap(p - s - td + 1, size)
+                run = min(top - s, sc + 1, sv + 1)
+                oc = U(oX + sc * mi) + i
+                ovs = U(oX + sv * mi) + j
+                for _s in range(run):
+                    a0 += (sign * buf[oc]) * buf[ovs]
+                    oc -= m
+                    ovs -= m
+                s += run
+            buf[rk + j] = a0
+            j += U1
+        while j < n:  # the sensors beyond the first m: no column of C
+            buf[rk + j] = 0.0
+            j += U1
+        rk += n
+    if top > 2:  # the stats: |chi_2|, |v_2| (four partial sums)
+        oc0 = U(oX + _wrap(p - 1, size) * mi)
+        ov0 = U(oX + _wrap(p - 1 - td, size) * mi)
+        a0 = a1 = a2 = a3 = 0.0
+        b0 = b1 = b2 = b3 = 0.0
+        j = U0
+        while j + U4 <= m:
+            a0 += buf[oc0 + j] * buf[oc0 + j]
+            a1 += buf[oc0 + j + U1] * buf[oc0 + j + U1]
+            a2 += buf[oc0 + j + U2] * buf[oc0 + j + U2]
+            a3 += buf[oc0 + j + U3] * buf[oc0 + j + U3]
+            b0 += buf[ov0 + j] * buf[ov0 + j]
+            b1 += buf[ov0 + j + U1] * buf[ov0 + j + U1]
+            b2 += buf[ov0 + j + U2] * buf[ov0 + j + U2]
+            b3 += buf[ov0 + j + U3] * buf[ov0 + j + U3]
+            j += U4
+        while j < m:
+            a0 += buf[oc0 + j] * buf[oc0 + j]
+            b0 += buf[ov0 + j] * buf[ov0 + j]
+            j += U1
+        buf[ost + U(S_CHI)] = math.sqrt((a0 + a1) + (a2 + a3))
+        buf[ost + U(S_V)] = math.sqrt((b0 + b1) + (b2 + b3))
+
+
 @nb.njit(**JIT)
-def _step(buf, ist, par, x, y_out, learn) -> int:
-    """:func:`step_one` on borrowed arrays."""
+def _step(buf, ist, par, x, y_out, learn, gdiv) -> int:
+    """:func:`step_one` on borrowed arrays. gdiv: -1, or (variant deprl, "global" over
+    the batch) |R| + 10^-regularization of the whole batch, with this member's window
+    sum already in C_update_new (:func:`batch_step`'s first pass)."""
     for i in range(x.shape[0]):
         if not math.isfinite(x[i]):
             if ist[I_SKIP_NONFINITE] != 0:
@@ -438,86 +543,32 @@ def _step(buf, ist, par, x, y_out, learn) -> int:
                 xo = buf[oxs + j]
                 buf[oxs + j] = x[j]
                 buf[od + j] = x[j] - xo
-        length = min(t + 1, size)
-        td = int(par[P_TIMEDIST])
-        if learn and length > 2 + td:  # C as the window sum, its normalisation, the bias
+        if _deprl_learns(ist, par, t, learn):  # C as the window sum, normalised; the bias
             commit = True
-            sign = par[P_SIGN]
-            top = min(length - td, int(par[P_TAU]))
-            # C = sum_{s=2}^{top-1} (M chi_s) v_s^T, chi_s = b[-s] - b[-s-1] at slot
-            # p - s + 1, v_s = b[-s-td] - b[-s-1-td] at slot p - s - td + 1 (mod size),
-            # each entry summed over s in order; four columns at a time in registers,
-            # over the runs of s in which neither slot wraps around (three at most)
-            rk = ocun
-            for i in range(m):
-                j = U0
-                while j + U4 <= m:
-                    a0 = a1 = a2 = a3 = 0.0
-                    s = 2
-                    while s < top:
-                        sc = _wrap(p - s + 1, size)
-                        sv = _wrap(p - s - td + 1, size)
-                        run = min(top - s, sc + 1, sv + 1)
-                        oc = U(oX + sc * mi) + i
-                        ovs = U(oX + sv * mi) + j
-                        for _s in range(run):
-                            c = sign * buf[oc]
-                            a0 += c * buf[ovs]
-                            a1 += c * buf[ovs + U1]
-                            a2 += c * buf[ovs + U2]
-                            a3 += c * buf[ovs + U3]
-                            oc -= m
-                            ovs -= m
-                        s += run
-                    buf[rk + j] = a0
-                    buf[rk + j + U1] = a1
-                    buf[rk + j + U2] = a2
-                    buf[rk + j + U3] = a3
-                    j += U4
-                while j < m:
-                    a0 = 0.0
-                    s = 2
-                    while s < top:
-                        sc = _wrap(p - s + 1, size)
-                        sv = _wrap(p - s - td + 1, size)
-                        run = min(top - s, sc + 1, sv + 1)
-                        oc = U(oX + sc * mi) + i
-                        ovs = U(oX + sv * mi) + j
-                        for _s in range(run):
-                            a0 += (sign * buf[oc]) * buf[ovs]
-                            oc -= m
-                            ovs -= m
-                        s += run
-                    buf[rk + j] = a0
-                    j += U1
-                while j < n:  # the sensors beyond the first m: no column of C
-                    buf[rk + j] = 0.0
-                    j += U1
-                rk += n
-            if top > 2:  # the stats: |chi_2|, |v_2| (four partial sums)
-                oc0 = U(oX + _wrap(p - 1, size) * mi)
-                ov0 = U(oX + _wrap(p - 1 - td, size) * mi)
-                a0 = a1 = a2 = a3 = 0.0
-                b0 = b1 = b2 = b3 = 0.0
-                j = U0
-                while j + U4 <= m:
-                    a0 += buf[oc0 + j] * buf[oc0 + j]
-                    a1 += buf[oc0 + j + U1] * buf[oc0 + j + U1]
-                    a2 += buf[oc0 + j + U2] * buf[oc0 + j + U2]
-                    a3 += buf[oc0 + j + U3] * buf[oc0 + j + U3]
-                    b0 += buf[ov0 + j] * buf[ov0 + j]
-                    b1 += buf[ov0 + j + U1] * buf[ov0 + j + U1]
-                    b2 += buf[ov0 + j + U2] * buf[ov0 + j + U2]
-                    b3 += buf[ov0 + j + U3] * buf[ov0 + j + U3]
-                    j += U4
-                while j < m:
-                    a0 += buf[oc0 + j] * buf[oc0 + j]
-                    b0 += buf[ov0 + j] * buf[ov0 + j]
-                    j += U1
-                buf[ost + U(S_CHI)] = math.sqrt((a0 + a1) + (a2 + a3))
-                buf[ost + U(S_V)] = math.sqrt((b0 + b1) + (b2 + b3))
-            # normalisation with R = C M^T = sign C (M = sign I)
-            if norm == 1.0:  # independent
+            if gdiv < 0.0:  # else the batch's first pass has put C into C_update_new
+                _deprl_window(buf, ist, par, t)
+            # normalisation with R = C M^T = sign C[:, :m] (M = sign eye(m, n)), each
+            # factor f = kappa / (|.| + 10^-regularization)
+            if norm == 1.0 and par[P_AXIS] == 0.0:
+                # independent, DEP-RL's code: the factor of row k of R scales column k
+                rk = U0
+                for k in range(m):
+                    s2 = 0.0
+                    for j in range(m):
+                        c = buf[ocun + rk + j]
+                        s2 += c * c
+                    f = gain / (math.sqrt(s2) + reg)
+                    r = U(k)
+                    for _i in range(m):
+                        buf[ocn + r] = buf[ocun + r] * f
+                        r += n
+                    rk += n
+                rk = U0
+                for _i in range(m):  # the sensors beyond the first m: zero columns
+                    for j in range(m, n):
+                        buf[ocn + rk + j] = buf[ocun + rk + j]
+                    rk += n
+            elif norm == 1.0:  # independent by rows (an option): row k by its own factor
                 rk = U0
                 for _i in range(m):
                     s2 = 0.0
@@ -528,11 +579,14 @@ def _step(buf, ist, par, x, y_out, learn) -> int:
                     for j in range(n):
                         buf[ocn + rk + j] = buf[ocun + rk + j] * f
                     rk += n
-            elif norm == 0.0:  # global: the regularization is added as it is
-                s2 = 0.0
-                for r in range(m * n):
-                    s2 += buf[ocun + r] * buf[ocun + r]
-                d = math.sqrt(s2) + par[P_REG_RAW]
+            elif norm == 0.0:  # global: this member's |R|, or the batch's (gdiv)
+                if gdiv < 0.0:
+                    s2 = 0.0
+                    for r in range(m * n):
+                        s2 += buf[ocun + r] * buf[ocun + r]
+                    d = math.sqrt(s2) + reg
+                else:
+                    d = gdiv
                 rk = U0
                 for _i in range(m):
                     for j in range(n):
@@ -663,7 +717,7 @@ def _step(buf, ist, par, x, y_out, learn) -> int:
             else:
                 ist[I_REJECTED] += 1
     else:
-        # q = C x, l2-normalised (0 stays 0); y = clip(tanh(kappa q + Cb), -1, 1)
+        # q = C x; q (1/(|q| + 10^-regularization)); y = clip(tanh(kappa q + Cb), -1, 1)
         oq = U(ist[O_Q])
         oyp = U(ist[O_YPREV])
         s2 = 0.0
@@ -677,7 +731,7 @@ def _step(buf, ist, par, x, y_out, learn) -> int:
             rk += n
         qn = math.sqrt(s2)
         buf[ost + U(S_Q)] = qn
-        f = 1.0 / qn if qn > 0.0 else 0.0
+        f = 1.0 / (qn + reg)
         for k in range(m):
             yk = _ftz(math.tanh(gain * (buf[oq + k] * f) + buf[oh + k]))
             if yk > 1.0:
@@ -698,7 +752,13 @@ def step_one(buf, ist, par, x, y_out, learn) -> int:
 
     Inlined into compiled callers (``fused_step``, ``batch_step``): the arrays are
     borrowed there, so that no reference is counted per call."""
-    return _step(_borrow(buf), _borrow(ist), _borrow(par), _borrow(x), _borrow(y_out), learn)
+    return _step(_borrow(buf), _borrow(ist), _borrow(par), _borrow(x), _borrow(y_out), learn, -1.0)
+
+
+@nb.njit(inline="always", **JIT)
+def _step_shared(buf, ist, par, x, y_out, learn, gdiv) -> int:
+    """step_one with the batch's global divisor gdiv (see :func:`_step`)."""
+    return _step(_borrow(buf), _borrow(ist), _borrow(par), _borrow(x), _borrow(y_out), learn, gdiv)
 
 
 @nb.njit(**JIT)
@@ -721,10 +781,55 @@ def wired_step(src, divisor, noise, x, x_noisy, buf, ist, par, y, dst, gain, lea
 
 
 @nb.njit(**JIT)
+def _window_pass(buf, ist, par, x, learn) -> int:
+    """The first pass of a batch under deprl's global norm over the batch: this member's
+    window sum into C_update_new, if it learns at this step (1) and its input is finite;
+    else 0 (it does not count in the batch's norm)."""
+    b = _borrow(buf)
+    i = _borrow(ist)
+    for k in range(x.shape[0]):
+        if not math.isfinite(x[k]):
+            return 0
+    t = i[I_T]
+    if not _deprl_learns(i, par, t, learn):
+        return 0
+    _deprl_window(b, i, _borrow(par), t)
+    return 1
+
+
+@nb.njit(**JIT)
+def _batch_divisor(buf, ist, par, codes) -> float:
+    """|R| + 10^-regularization over the members with codes[r] = 1 (R = +-C: the sum of
+    the squares of their C_update_new, member by member, in order)."""
+    total = 0.0
+    for r in range(buf.shape[0]):
+        if codes[r] == 1:
+            o = ist[r, O_CUN]
+            s2 = 0.0
+            for k in range(ist[r, I_M] * ist[r, I_N]):
+                s2 += buf[r, o + k] * buf[r, o + k]
+            total += s2
+    return math.sqrt(total) + par[P_REG]
+
+
+@nb.njit(inline="always", **JIT)
+def _shares_norm(ist, par) -> bool:
+    """deprl's "global" normalisation with the norm taken over the whole batch."""
+    return (
+        ist.shape[0] > 0
+        and ist[0, I_VARIANT] == VARIANT_DEPRL
+        and par[P_NORM] == 0.0
+        and par[P_SCOPE] == 1.0
+    )
+
+
+@nb.njit(**JIT)
 def batch_step(buf, ist, par, X, Y, learn, skip, codes):
     """Batched's step of this rule (controllers/fused.py: batch_step): every row of X
     checked first (unless non-finite input is skipped), then step_one for each member,
-    in order. Returns (status, first bad row or -1).
+    in order. Returns (status, first bad row or -1). Under deprl's "global" norm over the
+    batch, a first pass forms every member's window sum and the batch's norm, and the
+    members then step with it (DEP-RL's code, whose batch of environments shares it).
 
     Defined here, beside step_one, to be cached on disk with it, as wired_step is: the
     closure fused.batch_step builds is compiled anew in every process (2-5 s here, 7-15 s
@@ -737,8 +842,18 @@ def batch_step(buf, ist, par, X, Y, learn, skip, codes):
                 v = X[r, i]
                 if v - v != 0.0:  # NaN or +-Inf
                     return NONFINITE_INPUT, r
-    for r in range(X.shape[0]):
-        codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    if _shares_norm(ist, par):
+        for r in range(X.shape[0]):
+            codes[r] = _window_pass(buf[r], ist[r], par, X[r], learn)
+        gdiv = _batch_divisor(buf, ist, par, codes)
+        for r in range(X.shape[0]):
+            if codes[r] == 1:
+                codes[r] = _step_shared(buf[r], ist[r], par, X[r], Y[r], learn, gdiv)
+            else:
+                codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    else:
+        for r in range(X.shape[0]):
+            codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
     status = 0
     for r in range(X.shape[0]):
         if codes[r] != 0:
@@ -749,15 +864,26 @@ def batch_step(buf, ist, par, X, Y, learn, skip, codes):
 @nb.njit(parallel=True, **JIT)
 def batch_step_threads(buf, ist, par, X, Y, learn, skip, codes):
     """:func:`batch_step` with the members spread over numba's threads (the same bits:
-    each member's arithmetic does not depend on the thread that runs it)."""
+    each member's arithmetic does not depend on the thread that runs it, and the batch's
+    norm is summed in member order)."""
     if not skip:
         for r in range(X.shape[0]):
             for i in range(X.shape[1]):
                 v = X[r, i]
                 if v - v != 0.0:  # NaN or +-Inf
                     return NONFINITE_INPUT, r
-    for r in nb.prange(X.shape[0]):
-        codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    if _shares_norm(ist, par):
+        for r in nb.prange(X.shape[0]):
+            codes[r] = _window_pass(buf[r], ist[r], par, X[r], learn)
+        gdiv = _batch_divisor(buf, ist, par, codes)
+        for r in nb.prange(X.shape[0]):
+            if codes[r] == 1:
+                codes[r] = _step_shared(buf[r], ist[r], par, X[r], Y[r], learn, gdiv)
+            else:
+                codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
+    else:
+        for r in nb.prange(X.shape[0]):
+            codes[r] = step_one(buf[r], ist[r], par, X[r], Y[r], learn)
     status = 0
     for r in range(X.shape[0]):
         if codes[r] != 0:

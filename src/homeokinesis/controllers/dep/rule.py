@@ -23,14 +23,24 @@ Variant "lpzrobots" (LpzRobots' DEP, Der & Martius, PNAS 2015), at step tau, lea
 
 X and Y are rings of 150 vectors; a negative index reads slot 0 (see :func:`ring_slot`).
 
-Variant "deprl" (DEP-RL, Schumacher et al., ICLR 2023), with a buffer b of the last
-buffer_size smoothed sensor vectors (first m sensors), b[-1] the newest:
+Variant "deprl" (DEP-RL, Schumacher et al., ICLR 2023; its code, deprl 0.5.0), at step
+t (steps taken before this one), with a buffer b of the last buffer_size smoothed sensor
+vectors (first m sensors), b[-1] the newest, r = 10^-regularization:
 
-    C   = sum_{s=2}^{min(len b - time_dist, tau) - 1} M (b[-s] - b[-s-1])
-                                                    (b[-s-time_dist] - b[-s-1-time_dist])^T
-    C_n = normalise_deprl(C)     (once len b > 2 + time_dist; before that C_n = 0)
-    Cb <- Cb - (clip_0.05(bias_rate y_prev) + 0.001 Cb)
-    q   = C_n x_s;  q <- q/|q| (q = 0 stays 0);  y = clip_1(g(kappa q + Cb))
+    x_s <- x_s + (x - x_s)/s4avg   (x_s = x at t = 0 or when s4avg <= 1);   b.append(x_s)
+    once len b > 2 + time_dist (else C_n = 0 and Cb stays):
+    C   = sum_{s=2}^{min(t - time_dist, tau) - 1} M (b[-s] - b[-s-1])
+                                                  (b[-s-time_dist] - b[-s-1-time_dist])^T
+    C_n = normalise_deprl(C), R = C M^T:
+          independent  C_n[i, j] = C[i, j] f_j,  f_j = kappa / (|R_j| + r)  (columns; the
+                       code's form) or C_n[j, :] = C[j, :] f_j (rows, an option)
+          global       kappa C / (|R| + r), |R| per member or over the whole batch
+          none         C
+    Cb <- Cb - (clip_0.05(bias_rate y_prev) + 0.001 Cb)     (Cb = 0 if bias_rate < 0)
+    q   = C_n x_s;  q <- q (1/(|q| + r));  y = clip_1(g(kappa q + Cb))
+
+The window's bound is the step counter t, not the buffer's length; it reads back to
+b[-min(t - time_dist, tau) - time_dist], so buffer_size >= tau + time_dist is needed.
 """
 
 from __future__ import annotations
@@ -239,16 +249,20 @@ def deprl_model(n: int, m: int, sign: float = -1.0) -> np.ndarray:
     return sign * np.eye(m, n)
 
 
-def deprl_c(window: np.ndarray, M: np.ndarray, time_dist: int, tau: int) -> np.ndarray:
+def deprl_c(window: np.ndarray, M: np.ndarray, time_dist: int, tau: int, t: int) -> np.ndarray:
     """The plain window sum C (B, m, n) from the buffer window (B, L, k), newest last.
 
-    C = sum_{s=2}^{min(L - time_dist, tau) - 1} M (b[-s] - b[-s-1]) (b[-s-td] - b[-s-1-td])^T,
-    with the k = m buffered sensors padded to n by zeros (the unused sensors).
+    C = sum_{s=2}^{min(t - time_dist, tau) - 1} M (b[-s] - b[-s-1]) (b[-s-td] - b[-s-1-td])^T,
+    with t the steps taken before this one (the bound is the step counter, not L), the
+    k = m buffered sensors padded to n by zeros (the unused sensors).
     """
     B, L, k = window.shape
     m, n = M.shape
+    top = min(t - time_dist, tau)
+    if top + time_dist > L:
+        raise IndexError(f"the window reads {top + time_dist} vectors, the buffer holds {L}")
     C = np.zeros((B, m, n))
-    for s in range(2, min(L - time_dist, tau)):
+    for s in range(2, top):
         chi = np.zeros((B, n))
         v = np.zeros((B, n))
         chi[:, :k] = window[:, L - s] - window[:, L - s - 1]
@@ -258,25 +272,49 @@ def deprl_c(window: np.ndarray, M: np.ndarray, time_dist: int, tau: int) -> np.n
 
 
 def deprl_normalise(
-    C: np.ndarray, M: np.ndarray, *, normalization: str, kappa: float, regularization: float
+    C: np.ndarray,
+    M: np.ndarray,
+    *,
+    normalization: str,
+    kappa: float,
+    regularization: float,
+    independent_axis: str = "columns",
+    global_scope: str = "member",
 ) -> np.ndarray:
-    """C_n with R = C M^T (m x m): independent kappa C_j / (|R_j| + 10^-regularization);
-    global kappa C / (|R| + regularization) (added as it is); none C."""
+    """C_n (B, m, n) with R = C M^T (B, m, m) and r = 10^-regularization.
+
+    independent: f_j = kappa / (|R_j| + r) for each row j of R; "columns" (DEP-RL's
+    code) scales column j of C by f_j, "rows" row j. global: kappa C / (|R| + r), the
+    norm of each member's R ("member") or of all the batch's at once ("batch", DEP-RL's
+    code with a batch of environments). none: C.
+    """
     R = np.einsum("bjk,mk->bjm", C, M)
+    r = 10.0**-regularization
     if normalization == "independent":
-        f = kappa / (np.sqrt(np.sum(R * R, axis=2)) + 10.0**-regularization)
-        return C * f[:, :, None]
+        f = kappa / (np.sqrt(np.sum(R * R, axis=2)) + r)  # (B, m), one per row of R
+        if independent_axis == "rows":
+            return C * f[:, :, None]
+        Cn = C.copy()
+        Cn[:, :, : f.shape[1]] = C[:, :, : f.shape[1]] * f[:, None, :]
+        return Cn
     if normalization == "global":
-        d = np.sqrt(np.sum(R * R, axis=(1, 2))) + regularization
+        if global_scope == "batch":
+            d = np.full(C.shape[0], np.sqrt(np.sum(R * R)) + r)
+        else:
+            d = np.sqrt(np.sum(R * R, axis=(1, 2))) + r
         return C * kappa / d[:, None, None]
     return C.copy()
 
 
-def deprl_act(C_n: np.ndarray, Cb: np.ndarray, x: np.ndarray, kappa: float) -> np.ndarray:
-    """y = clip_1(tanh(kappa q/|q| + Cb)), q = C_n x; q = 0 gives q/|q| = 0. (B, m)."""
+def deprl_act(
+    C_n: np.ndarray, Cb: np.ndarray, x: np.ndarray, kappa: float, regularization: float
+) -> np.ndarray:
+    """y = clip_1(tanh(kappa q (1/(|q| + r)) + Cb)), q = C_n x, r = 10^-regularization.
+
+    (B, m). q = 0 (before learning) gives 0 times 1/r = 0, so y = tanh(Cb).
+    """
     q = np.einsum("bkj,bj->bk", C_n, x)
-    qn = np.sqrt(np.sum(q * q, axis=1))
-    f = np.divide(1.0, qn, out=np.zeros_like(qn), where=qn > 0)
+    f = 1.0 / (np.sqrt(np.sum(q * q, axis=1)) + 10.0**-regularization)
     return np.clip(np.tanh(kappa * (q * f[:, None]) + Cb), -1.0, 1.0)
 
 
@@ -321,9 +359,11 @@ def deprl_step(
     buffer_size: int = 200,
     normalization: str = "independent",
     regularization: float = 32.0,
+    independent_axis: str = "columns",
+    global_scope: str = "member",
     learn: bool = True,
 ) -> tuple[DeprlState, np.ndarray]:
-    """One step of DEP-RL's DEP: (new state, y (B, m))."""
+    """One step of DEP-RL's DEP: (new state, y (B, m)). x: (B, n)."""
     m = state.h.shape[1]
     xm = x[:, :m]
     if s4avg > 1 and state.t > 0:
@@ -333,10 +373,16 @@ def deprl_step(
     buffer = np.concatenate([state.buffer, xs[:, None]], axis=1)[:, -buffer_size:]
     C, Cu, h = state.C, state.C_update, state.h
     if learn and buffer.shape[1] > 2 + time_dist:
-        Cu = deprl_c(buffer, state.M, time_dist, tau)
+        Cu = deprl_c(buffer, state.M, time_dist, tau, state.t)
         C = deprl_normalise(
-            Cu, state.M, normalization=normalization, kappa=kappa, regularization=regularization
+            Cu,
+            state.M,
+            normalization=normalization,
+            kappa=kappa,
+            regularization=regularization,
+            independent_axis=independent_axis,
+            global_scope=global_scope,
         )
         h = update_bias(h, state.y_prev, bias_rate)
-    y = deprl_act(C[:, :, :m], h, xs, kappa)
+    y = deprl_act(C[:, :, :m], h, xs, kappa, regularization)
     return DeprlState(C, Cu, h, state.M, xs, buffer, y, state.t + 1), y
