@@ -118,6 +118,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -630,3 +631,60 @@ def lpzrobots_dep(
 
 LPZROBOTS = {"DEP": lpzrobots_dep}
 """LpzRobots class name -> adapter, for the registry."""
+
+
+# ---- porting a DEP-RL setup ----------------------------------------------------------------
+DEPRL_SETTINGS = (
+    "kappa",
+    "tau",
+    "bias_rate",
+    "time_dist",
+    "s4avg",
+    "buffer_size",
+    "normalization",
+    "regularization",
+)
+"""Keys of a DEP entry of DEP-RL's parameter files that are our settings, by the same name."""
+_DEPRL_IGNORED = (
+    "sensor_delay",  # in its files, read by nothing in its DEP class
+    # read by its agents (when DEP acts), not by DEP
+    "test_episode_every",
+    "intervention_length",
+    "intervention_proba",
+)
+
+
+def deprl_settings(params: Mapping[str, Any]) -> dict[str, Any]:
+    """Our settings (variant deprl) for a DEP entry of DEP-RL's parameter files, such as
+    the "DEP" or "DEP_ostrich" entry of its ``default_agents.json``.
+
+    Its keys missing here keep DEP-RL's defaults (ours are the same). q_norm_selector
+    must be "l2" (its "max" and "none" raise inside DEP-RL) and with_learning true (else
+    its DEP never learns and returns 0: use ``step_no_learning``). sensor_delay and the
+    agents' keys (test_episode_every, intervention_length, intervention_proba) are
+    accepted and change nothing here.
+
+    Raises:
+        ConfigError: an unknown key or a value we cannot honour, naming it.
+    """
+    known = (*DEPRL_SETTINGS, "q_norm_selector", "with_learning", *_DEPRL_IGNORED)
+    for key in params:
+        if key not in known:
+            raise ConfigError(f"unknown DEP-RL DEP parameter {key!r}; known: {', '.join(known)}")
+    if params.get("q_norm_selector", "l2") != "l2":
+        raise ConfigError(
+            f"DEP-RL DEP q_norm_selector = {params['q_norm_selector']!r}: only 'l2' runs in "
+            "DEP-RL ('max' and 'none' raise there)"
+        )
+    if params.get("with_learning", True) is not True:
+        raise ConfigError(
+            f"DEP-RL DEP with_learning = {params['with_learning']!r}: only true is ported "
+            "(without learning its DEP returns 0); use step_no_learning to freeze a DEP"
+        )
+    settings: dict[str, Any] = {"variant": "deprl"}
+    settings.update({k: params[k] for k in DEPRL_SETTINGS if k in params})
+    try:
+        DEPConfig(**settings)
+    except ConfigError as exc:
+        raise ConfigError(f"DEP-RL DEP: {exc}") from None
+    return settings
