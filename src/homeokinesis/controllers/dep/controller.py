@@ -10,9 +10,10 @@ then normalises C and acts with y = tanh(C x + h). The arithmetic is in :mod:`.r
 
 Variant "lpzrobots" (default): LpzRobots' C++ class DEP (selforg/controller/dep.cpp) as
 ``tests/controllers/golden/README.md`` describes it, step for step, matched against its
-golden trajectories. Variant "deprl": DEP as DEP-RL formulates it
-(``docs/deprl-dep-reference.md``): C is a plain sum over a window of tau steps, q = C x is
-l2-normalised before tanh(kappa q + h), the fixed model is M = -I.
+golden trajectories. Variant "deprl": DEP as DEP-RL's code runs it
+(``docs/deprl-dep-reference.md``), matched against trajectories of that code: C is a
+plain sum over a window of tau steps, q = C x is l2-normalised before tanh(kappa q + h),
+the fixed model is M = -I.
 
 Settings of variant "lpzrobots" (LpzRobots' names, snake_case; its name in brackets)
     urate 0.1 [urate]            update rate of C_update
@@ -28,15 +29,20 @@ Settings of variant "lpzrobots" (LpzRobots' names, snake_case; its name in brack
     init_feedback_strength 0 [conf.initFeedbackStrength]  C_update starts at this times I
     init_model True [conf.initModel]   A = identity (two stacked if n >= 2m), else A = 0
 Settings of variant "deprl" (DEP-RL's names; defaults of its default_agents.json)
-    kappa 100                    gain in y = tanh(kappa q/|q| + h)
+    kappa 100                    gain in y = tanh(kappa q/(|q| + r) + h)
     tau 20                       window of the sum forming C, steps
     bias_rate 2e-5               bias rate; negative: h is held at 0
     time_dist 5                  integer steps from v to chi
     s4avg 2                      exponential smoothing of x with factor 1/s4avg
-    buffer_size 200              length of the buffer of smoothed sensors
-    regularization 32            independent: + 10^-32; global: + 32 (as it is)
-    normalization independent    independent (per motor row), global or none
+    buffer_size 200              length of the buffer of smoothed sensors (>= tau + time_dist)
+    regularization 32            r = 10^-regularization in every norm's denominator
+    normalization independent    independent (a factor per row of R = C M^T), global or none
+    independent_axis columns     the factor of row j of R scales column j of C (the code);
+                                 rows: row j (an option, not what DEP-RL runs)
+    global_scope member          global: each controller's own |R|; batch: one |R| over all
+                                 members of a Batched (the code's batch of environments)
     model negative-identity      M = -I (muscles shorten when activated), or identity
+    (:func:`deprl_settings` turns a DEP entry of DEP-RL's parameter files into these.)
 Both: skip_nonfinite False. s4avg and regularization default to the variant's value; the
 settings of the other variant must stay at their defaults (they would do nothing).
 
@@ -85,29 +91,44 @@ LpzRobots behaviour declined (and why):
 - ``norming`` (a logged running mean of the global norm) and the eigenvalue diagnostics
   are not kept; restore() in the C++ resets t, our load continues bit for bit.
 
-DEP-RL behaviour (variant "deprl"), kept and decided:
+DEP-RL behaviour (variant "deprl"), kept and decided. Matched against trajectories of
+DEP-RL's own code (deprl 0.5.0, run in float64; ``tests/controllers/golden/deprl.jsonl``)
+to 1e-9 (measured: 1.2e-13 at most):
 - The buffer holds the first m smoothed sensors: DEP-RL cuts its observation to the
   action dimension. n > m is allowed (sensors m..n-1 are ignored: C and M have zero
   columns there); n < m is a ConfigError (no sensor for some motor).
 - Learning starts once the buffer holds more than 2 + time_dist vectors; before, C = 0,
-  h = 0 and y = 0. The sum leaves out the newest velocity. On each learning step the bias
-  learns like LpzRobots' (a negative bias_rate holds it at 0).
-- "global" adds ``regularization`` itself (32), "independent" adds 10^-regularization, as
-  the reference gives them. The l2 normalisation of q makes any positive scalar factor
-  of C cancel: kappa inside C and the whole "global" factor change nothing in y; kappa
-  acts only through tanh(kappa q + h), and "independent" through the row ratios.
-- q = 0 (no learning yet, or x = 0) has no direction: q/|q| is taken as 0, so y =
-  tanh(h), the limit DEP-RL's q/(|q| + 1e-32) tends to. The "max" q-normalisation
-  (broken in the reference) and "none" are not offered.
+  h = 0 and y = 0. The window s = 2 .. min(t - time_dist, tau) - 1 is bounded by the step
+  counter t (steps taken before this one), not by the buffer's length: at t = 2 +
+  time_dist the step learns (the bias moves) with C = 0. The sum leaves out the newest
+  velocity. buffer_size < tau + time_dist is a ConfigError (DEP-RL's code raises an
+  IndexError once its window outgrows the buffer).
+- "independent" (DEP-RL's code, its published results): f_j = kappa / (|R_j| + r) for
+  row j of R = C M^T scales COLUMN j of C (its einsum broadcasts over the last axis).
+  ``independent_axis = "rows"`` scales row j instead, the row-wise reading (and
+  LpzRobots' form); for m >= 2 it moves the motors by O(1). For m = 1 both agree.
+- "global": kappa C / (|R| + r). DEP-RL steps a batch of environments as one tensor and
+  takes |R| over the whole batch, so its environments share one scale. Ours takes each
+  controller's own |R| (``global_scope = "member"``, the default: a controller does not
+  depend on others run beside it); ``"batch"`` takes it over all members of a Batched,
+  as the code does (a single controller is a batch of one). Since q is l2-normalised,
+  the two give the same y to rounding (9e-16 on the recorded batch); only C's scale
+  differs, by (|R_all| + r) / (|R_b| + r) per member.
+- q = C x is divided by |q| + r (r = 10^-regularization, as in every norm here); q = 0
+  (no learning yet) gives y = tanh(h). The "max" and "none" q-normalisations raise
+  inside DEP-RL and are not offered.
 - The smoothing takes x itself at the first step, then x_s += (x - x_s)/s4avg. The
   reference text says "as in LpzRobots" (which starts from x_s = 0); DEP-RL's code skips
   the average at its step 0, and we follow the code: a start from 0 would put a spurious
   velocity x/s4avg into C.
 - DEP-RL keeps its buffer across episode resets (a reset's jump enters C for tau steps).
   This controller has no reset: make a new one for a fresh start.
-- float64 throughout (DEP-RL computes in float32); y is clipped to [-1, 1] after tanh, a
-  no-op kept for fidelity. M is +-I only (``model``). Non-finite learning steps and
-  subnormals are handled as in the LpzRobots variant.
+- float64 throughout. DEP-RL computes in float32 (its module sets torch's default dtype
+  and casts the observation): on the recorded inputs its float32 run differs from its own
+  float64 run by up to 7e-4 in y in closed loop and 0.035 with sensors that barely move,
+  so no float64 port matches the shipped float32 run to 1e-9. y is clipped to [-1, 1]
+  after tanh, a no-op kept for fidelity. M is +-I only (``model``). Non-finite learning
+  steps and subnormals are handled as in the LpzRobots variant.
 
 Order of operations: the kernel rounds as the C++ does (chi times 1/(|chi| + 0.001),
 x_smooth + (x - x_smooth) (1/s4avg), h - (clip + 0.001 h), C_update (synboost/(|C A| + r)));

@@ -7,9 +7,13 @@ settings). The kernel reads every offset from ``ist``; it never recomputes the l
 
 The arithmetic is that of :mod:`.rule` (same formulas, same order of operations, so the
 same bits), written as flat loops; the tests check the two against each other and
-against the LpzRobots golden trajectories. The equations are in :mod:`.rule` and in the
-docstring of :mod:`.controller`. DEP-RL's buffer is kept as the differences of its
-entries (each computed once, when its entry arrives), since chi and v are differences.
+against the golden trajectories of LpzRobots and of DEP-RL's code. The equations are in
+:mod:`.rule` and in the docstring of :mod:`.controller`. DEP-RL's buffer is kept as the
+differences of its entries (each computed once, when its entry arrives), since chi and v
+are differences. Under deprl's "global" norm over a batch (global_scope = batch),
+:func:`batch_step` makes two passes: every member's window sum (which reads only the
+buffer's earlier entries, so it can come before the step), the batch's norm, then each
+member's step with it.
 
 How it is compiled, each point measured at n = m = 5 (a step costs ~0.3 us, a third of
 it the five tanh):
