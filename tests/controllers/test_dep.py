@@ -356,6 +356,21 @@ def test_deprl_against_reference(normalization, axis, time_dist, s4avg):
     assert np.abs(p["C"]).max() > 0
 
 
+def test_deprl_overflowing_q_keeps_its_direction():
+    """Inputs near 1e300 overflow |q| (DEP-RL's code gives NaN): y takes q's direction."""
+    c = DEP(3, 3, variant="deprl", s4avg=1, kappa=2.0, bias_rate=0.1)
+    _drive(c, 60)
+    for scale in (1e300, -1e305):
+        x = scale * np.array([0.3, -1.0, 0.01])
+        y = c.step_no_learning(x)
+        C = c.C / np.abs(c.C).max()
+        q = C @ (x / np.abs(x).max())
+        expected = np.tanh(2.0 * q / np.linalg.norm(q) + c.h)
+        assert np.all(np.isfinite(y))
+        np.testing.assert_allclose(y, expected, rtol=0, atol=1e-12)
+        assert not np.isfinite(c.stats()["q_norm"])
+
+
 def test_deprl_defaults_and_start():
     c = DEP(3, 3, variant="deprl")
     cfg = c.config

@@ -736,6 +736,35 @@ def _step(buf, ist, par, x, y_out, learn, gdiv) -> int:
         qn = math.sqrt(s2)
         buf[ost + U(S_Q)] = qn
         f = 1.0 / (qn + reg)
+        if not math.isfinite(qn):
+            # |q| (or q) overflowed (inputs near 1e300; DEP-RL's code gives NaN): q's
+            # direction, to which r is nothing, from C and x_smooth each scaled to at
+            # most 1, then scaled again to a largest entry of 1
+            cmax = 0.0
+            xmax = 0.0
+            rk = oC
+            for _k in range(m):
+                for j in range(m):
+                    cmax = max(cmax, abs(buf[rk + j]))
+                rk += n
+            for j in range(m):
+                xmax = max(xmax, abs(buf[oxs + j]))
+            qmax = 0.0
+            rk = oC
+            for k in range(m):
+                a0 = 0.0
+                if cmax > 0.0 and 0.0 < xmax < math.inf:  # C is finite (committed so)
+                    for j in range(m):
+                        a0 += (buf[rk + j] / cmax) * (buf[oxs + j] / xmax)
+                buf[oq + k] = a0
+                qmax = max(qmax, abs(a0))
+                rk += n
+            s2 = 0.0
+            for k in range(m):
+                if qmax > 0.0:
+                    buf[oq + k] = buf[oq + k] / qmax
+                s2 += buf[oq + k] * buf[oq + k]
+            f = 1.0 / math.sqrt(s2) if s2 > 0.0 else 0.0
         for k in range(m):
             yk = _ftz(math.tanh(gain * (buf[oq + k] * f) + buf[oh + k]))
             if yk > 1.0:

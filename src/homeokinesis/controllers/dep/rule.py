@@ -4,7 +4,8 @@ Notation: sensors x in R^n, motors y in R^m, g = tanh, clip_a clips each element
 [-a, a], |.| the Euclidean (Frobenius for matrices) norm. Nothing here mutates its
 arguments. These functions are the plain reference of the compiled step in
 :mod:`.kernel` (same formulas, same order of operations; the kernel in addition stores
-subnormal values as 0 and does not apply a non-finite learning step); the controller
+subnormal values as 0, does not apply a non-finite learning step and, in variant deprl,
+takes the direction of an overflowing q = C x from C and x scaled down); the controller
 class is in :mod:`.controller`, whose docstring lists the quirks kept and declined.
 
 Variant "lpzrobots" (LpzRobots' DEP, Der & Martius, PNAS 2015), at step tau, learn first:
