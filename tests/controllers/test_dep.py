@@ -248,6 +248,38 @@ def test_kernel_matches_rule_module_deprl():
         x = M @ y + 0.05 * rng.uniform(-1, 1, n)
 
 
+@pytest.mark.parametrize(
+    "opts",
+    [
+        {"independent_axis": "rows"},
+        {"normalization": "global"},
+        {"normalization": "global", "global_scope": "batch"},
+        {"normalization": "none", "time_dist": 0, "regularization": 3.0},
+    ],
+    ids=["rows", "global-member", "global-batch", "none"],
+)
+def test_kernel_matches_rule_module_deprl_options_batched(opts):
+    """Batched (the kernel's batch step) against the rule module's batch axis."""
+    from homeokinesis.controllers.batched import Batched
+
+    B, n, m = 3, 4, 3
+    kw = dict(tau=9, buffer_size=14, time_dist=2, kappa=3.0, bias_rate=0.01)
+    kw.update(opts)
+    ctrl = Batched("dep", B, n, m, variant="deprl", **kw)
+    st = R.deprl_init(n, m, batch=B)
+    rng = np.random.default_rng(3)
+    P = -(0.9 * np.eye(n, m) + 0.3 * rng.normal(size=(B, n, m)) / np.sqrt(n))
+    x = 0.1 * rng.uniform(-1, 1, (B, n))
+    for _ in range(80):
+        y = ctrl.step(x)
+        st, y_ref = R.deprl_step(st, x, **kw)
+        np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-12)
+        for key in ("C", "C_update", "h"):
+            ref = getattr(st, key)
+            np.testing.assert_allclose(ctrl.params()[key], ref, rtol=1e-12, atol=1e-12)
+        x = np.einsum("bnm,bm->bn", P, y) + 0.05 * rng.uniform(-1, 1, (B, n))
+
+
 # ---- an independent reference of DEP-RL's DEP (docs/deprl-dep-reference.md) ---------------
 class DeprlReference:
     """The reference text written out with a deque and plain loops."""
