@@ -248,6 +248,38 @@ def test_kernel_matches_rule_module_deprl():
         x = M @ y + 0.05 * rng.uniform(-1, 1, n)
 
 
+@pytest.mark.parametrize(
+    "opts",
+    [
+        {"independent_axis": "rows"},
+        {"normalization": "global"},
+        {"normalization": "global", "global_scope": "batch"},
+        {"normalization": "none", "time_dist": 0, "regularization": 3.0},
+    ],
+    ids=["rows", "global-member", "global-batch", "none"],
+)
+def test_kernel_matches_rule_module_deprl_options_batched(opts):
+    """Batched (the kernel's batch step) against the rule module's batch axis."""
+    from homeokinesis.controllers.batched import Batched
+
+    B, n, m = 3, 4, 3
+    kw = dict(tau=9, buffer_size=14, time_dist=2, kappa=3.0, bias_rate=0.01)
+    kw.update(opts)
+    ctrl = Batched("dep", B, n, m, variant="deprl", **kw)
+    st = R.deprl_init(n, m, batch=B)
+    rng = np.random.default_rng(3)
+    P = -(0.9 * np.eye(n, m) + 0.3 * rng.normal(size=(B, n, m)) / np.sqrt(n))
+    x = 0.1 * rng.uniform(-1, 1, (B, n))
+    for _ in range(80):
+        y = ctrl.step(x)
+        st, y_ref = R.deprl_step(st, x, **kw)
+        np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-12)
+        for key in ("C", "C_update", "h"):
+            ref = getattr(st, key)
+            np.testing.assert_allclose(ctrl.params()[key], ref, rtol=1e-12, atol=1e-12)
+        x = np.einsum("bnm,bm->bn", P, y) + 0.05 * rng.uniform(-1, 1, (B, n))
+
+
 # ---- an independent reference of DEP-RL's DEP (docs/deprl-dep-reference.md) ---------------
 class DeprlReference:
     """The reference text written out with a deque and plain loops."""
@@ -264,9 +296,12 @@ class DeprlReference:
         buffer_size=200,
         normalization="independent",
         regularization=32.0,
+        independent_axis="columns",
         sign=-1.0,
     ):
         self.m = m
+        self.t = 0
+        self.axis = independent_axis
         self.kw = dict(
             kappa=kappa,
             tau=tau,
@@ -294,41 +329,43 @@ class DeprlReference:
         )
         self.buffer.append(self.xs.copy())
         b, td = list(self.buffer), k["td"]
+        r = 10.0 ** -k["reg"]
         if len(b) > 2 + td:
             C = np.zeros((self.m, self.m))
-            for s in range(2, min(len(b) - td, k["tau"])):
+            # the window is bounded by the step counter, not by the buffer's length
+            for s in range(2, min(self.t - td, k["tau"])):
                 chi = b[-s] - b[-s - 1]
                 v = b[-s - td] - b[-s - 1 - td]
                 C += np.outer(self.M @ chi, v)
             Rm = C @ self.M.T
             if k["norm"] == "independent":
-                Cn = np.array(
-                    [
-                        C[j] * k["kappa"] / (np.linalg.norm(Rm[j]) + 10 ** -k["reg"])
-                        for j in range(self.m)
-                    ]
-                )
+                f = np.array([k["kappa"] / (np.linalg.norm(Rm[j]) + r) for j in range(self.m)])
+                Cn = C * f[None, :] if self.axis == "columns" else C * f[:, None]
             elif k["norm"] == "global":
-                Cn = k["kappa"] * C / (np.linalg.norm(Rm) + k["reg"])
+                Cn = k["kappa"] * C / (np.linalg.norm(Rm) + r)
             else:
                 Cn = C
             self.C, self.Cn = C, Cn
             self.Cb = self.Cb - np.clip(k["bias_rate"] * self.y, -0.05, 0.05) - 0.001 * self.Cb
         q = self.Cn @ self.xs
-        nq = np.linalg.norm(q)
-        q = q / nq if nq > 0 else q * 0
+        q = q / (np.linalg.norm(q) + r)
         self.y = np.clip(np.tanh(k["kappa"] * q + self.Cb), -1, 1)
+        self.t += 1
         return self.y
 
 
-@pytest.mark.parametrize("normalization", ["independent", "global", "none"])
+@pytest.mark.parametrize(
+    "normalization,axis",
+    [("independent", "columns"), ("independent", "rows"), ("global", "columns"), ("none", "rows")],
+)
 @pytest.mark.parametrize("time_dist,s4avg", [(1, 1), (5, 2), (1, 2), (5, 1)])
-def test_deprl_against_reference(normalization, time_dist, s4avg):
+def test_deprl_against_reference(normalization, axis, time_dist, s4avg):
     n, m = 5, 4
     kw = dict(
         time_dist=time_dist,
         s4avg=s4avg,
         normalization=normalization,
+        independent_axis=axis,
         kappa=2.0,
         bias_rate=0.01,
         tau=12,
@@ -351,6 +388,21 @@ def test_deprl_against_reference(normalization, time_dist, s4avg):
     assert np.abs(p["C"]).max() > 0
 
 
+def test_deprl_overflowing_q_keeps_its_direction():
+    """Inputs near 1e300 overflow |q| (DEP-RL's code gives NaN): y takes q's direction."""
+    c = DEP(3, 3, variant="deprl", s4avg=1, kappa=2.0, bias_rate=0.1)
+    _drive(c, 60)
+    for scale in (1e300, -1e305):
+        x = scale * np.array([0.3, -1.0, 0.01])
+        y = c.step_no_learning(x)
+        C = c.C / np.abs(c.C).max()
+        q = C @ (x / np.abs(x).max())
+        expected = np.tanh(2.0 * q / np.linalg.norm(q) + c.h)
+        assert np.all(np.isfinite(y))
+        np.testing.assert_allclose(y, expected, rtol=0, atol=1e-12)
+        assert not np.isfinite(c.stats()["q_norm"])
+
+
 def test_deprl_defaults_and_start():
     c = DEP(3, 3, variant="deprl")
     cfg = c.config
@@ -362,8 +414,12 @@ def test_deprl_defaults_and_start():
     for _ in range(7):  # the buffer holds <= 2 + time_dist = 7 vectors: no learning, y = 0
         assert not np.any(c.step(rng.uniform(-1, 1, 3)))
     assert not np.any(c.C) and c.stats()["q_norm"] == 0
+    # at t = 7 the window s = 2 .. min(t - time_dist, tau) - 1 is still empty: a learning
+    # step (the bias learns) with C = 0; at t = 8 it holds one term
     c.step(rng.uniform(-1, 1, 3))
-    assert np.any(c.C) and c.learned_steps == 1
+    assert not np.any(c.C) and c.learned_steps == 1
+    c.step(rng.uniform(-1, 1, 3))
+    assert np.any(c.C) and c.learned_steps == 2
     with pytest.raises(ConfigError, match="n_sensors = 2 < n_motors = 3"):
         DEP(2, 3, variant="deprl")
 
