@@ -21,8 +21,9 @@ Per run, from the logs (the definitions of issue 20):
   than 1, and the largest share of one motor;
 - saturation: the share of (step, motor) pairs with |y| > 0.99;
 - upside down: the share of steps with the root's z axis pointing down (root_up < 0),
-  for free-floating bodies; off floor: the share with the root above 1.5 times its
-  lowest logged height, a stand-in for "above its lying height";
+  for free-floating bodies; off floor: the share with the root higher than halfway
+  between its lying height and its start height, the lying height measured by letting
+  the body fall from its start with its actuators off for 3 s (the run's own model.xml);
 - path: the root's path length in the horizontal plane, m (resets left out).
 
 Resumable: a run directory that holds metrics.json is read, not run again.
@@ -142,10 +143,25 @@ def row(run_dir: Path) -> dict:
         up, z = sig[f"{prefix}/root_up"], sig[f"{prefix}/root_z"]
         xy = np.stack([sig[f"{prefix}/root_x"], sig[f"{prefix}/root_y"]])
         step = np.hypot(*np.diff(xy, axis=1))
+        lying = lying_height(run_dir, sig, f"{prefix}/{char['root_body']}")
         out["upside_down"] = float((up < 0).mean())
-        out["off_floor"] = float((z > 1.5 * z.min()).mean()) if z.min() > 0 else float("nan")
+        out["off_floor"] = float((z > 0.5 * (lying + z[0])).mean())
+        out["lying_height"] = lying
         out["path"] = float(step[good].sum())
     return out
+
+
+def lying_height(run_dir: Path, sig: dict, root: str) -> float:
+    """The root's height, m, after the body falls from its logged start with its
+    actuators off for 3 s of simulated time."""
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
+    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+    data = mujoco.MjData(model)
+    data.qpos[:] = [sig[f"qpos{k}"][0] for k in range(model.nq)]
+    mujoco.mj_step(model, data, nstep=max(1, round(3.0 / model.opt.timestep)))
+    return float(data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)][2])
 
 
 def picture(run_dir: Path, target: Path) -> None:
@@ -202,21 +218,28 @@ def main() -> None:
         "chatter (max motor) | saturation | upside down | off floor | path m |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+
+    def slug(name: str) -> str:
+        return name.split(" (")[0].replace(" ", "_")
+
+    # seed by seed, so that an interrupted measurement has every model at the first seeds
+    for seed in seeds:
+        for name in names:
+            for rule in RULES:
+                out = root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"
+                run(model_file(MODELS[name]), rule, seed, args.steps, out)
+                print(slug(name), rule, seed, "done", flush=True)
     for name in names:
-        path = model_file(MODELS[name])
-        slug = name.split(" (")[0].replace(" ", "_")
         for rule in RULES:
             rows = []
             for seed in seeds:
-                out = root / f"{slug}-{rule}-s{seed}-{args.steps}"
-                run(path, rule, seed, args.steps, out)
-                rows.append(row(out))
-                print(slug, rule, seed, rows[-1], flush=True)
+                rows.append(row(root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"))
+                print(slug(name), rule, seed, rows[-1], flush=True)
             ok = [r for r in rows if r["runs"]]
             if args.pictures and ok and rule == "homeokinetic":
                 picture(
-                    root / f"{slug}-{rule}-s{seeds[0]}-{args.steps}",
-                    Path(args.pictures) / f"{slug}.png",
+                    root / f"{slug(name)}-{rule}-s{seeds[0]}-{args.steps}",
+                    Path(args.pictures) / f"{slug(name)}.png",
                 )
             if not ok:
                 lines.append(f"| {name} | {rule} | no: {rows[0]['why']} |" + " |" * 10)

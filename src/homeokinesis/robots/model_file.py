@@ -81,10 +81,11 @@ Floor
 
 Root (``body.root``)
     The root body is the top body (a child of the world body) of the tree that most
-    actuators act on: a loose object in the scene (the hand's cube) is scenery. Its position (``root_x``, ``root_y``, ``root_z``, m) and the vertical
-    component of its z axis (``root_up``: 1 upright, -1 upside down) are the logged
-    observables. A root whose first joint is a free joint makes the model free-floating:
-    scripted ``move_body`` events place it (refused at config time otherwise).
+    actuators act on: a loose object in the scene (the hand's cube) is scenery. Its
+    position (``root_x``, ``root_y``, ``root_z``, m) and the vertical component of its z
+    axis (``root_up``: 1 upright, -1 upside down) are the logged observables. A root whose
+    first joint is a free joint makes the model free-floating: scripted ``move_body``
+    events place it (refused at config time otherwise).
 """
 
 from __future__ import annotations
@@ -216,7 +217,7 @@ class ModelConfig:
     sensors: str | tuple[str, ...] = param(
         "auto",
         "the sensors: 'auto' (one per actuator by its kind: the position of what a "
-        "position actuator, a servo or a muscle moves, the rate of what a torque motor or a "
+        "position actuator or a muscle moves, the rate of what a torque motor or a "
         "thruster moves), 'velocity' (each actuator's own rate: its joint's qdot / speed, or "
         "its length's rate), 'position' (each actuator's own position: its joint's or its "
         "length's range onto [-1, 1]; what DEP wants), 'joint_velocity', 'joint_position', "
@@ -890,7 +891,11 @@ def _actuator_velocity(m: mujoco.MjModel, i: int, speed: float) -> SensorChannel
     )
 
 
-#: the motor kinds 'auto' senses by position (what sets a position, or a muscle's length)
+#: the motor kinds 'auto' senses by position: what sets a position (a position actuator)
+#: or a muscle's length. A servo over a torque motor is sensed by rate like the motor:
+#: measured on go2 (20 000 steps, seeds 0-1, default rule) it rolled onto its back 84-89 %
+#: of the time sensing angles and 0 % sensing rates, and the shadow hand chattered 13.6 %
+#: sensing rates and 0.4 % sensing angles (3 000 steps)
 _POSITION_SENSED = ("position", "muscle")
 
 
@@ -908,7 +913,7 @@ def _per_actuator(
         trn, t = int(m.actuator_trntype[i]), int(m.actuator_trnid[i, 0])
         if config.sensors == "auto":
             mo = motors[i] if motors is not None else None
-            by_position = mo is not None and (mo.kind in _POSITION_SENSED or mo.servo)
+            by_position = mo is not None and mo.kind in _POSITION_SENSED and mo.servo is None
             want = "position" if by_position else "velocity"
         else:
             want = config.sensors
@@ -1529,8 +1534,19 @@ ROBOT = RobotEntry(
     rule_defaults={
         # DEP learns from the sensors' velocities and wants position-like sensors and
         # position targets (Der & Martius 2015), as the snake's DEP does: joint angles and
-        # tendon lengths by their ranges, and servos over torque motors
-        "dep": {"body.sensors": "position", "body.torque_servo": "on"},
+        # tendon lengths by their ranges, and servos over torque motors. timedist 2 as the
+        # snake's, for the same reason: at 1 the shadow hand's motors flipped sign with a
+        # jump > 1 at 30.8 % of (step, motor) pairs and saturated 86 %, at 2 0.3 % and
+        # 0.2 % (3 000 steps, seed 0)
+        "dep": {
+            "body.sensors": "position",
+            "body.torque_servo": "on",
+            "controller.timedist": 2.0,
+        },
+        # Sox with its sensors smoothed over 2 steps: unsmoothed it chattered on the
+        # shadow hand (13.7 %) and the go2 (7.9 %), or rolled the go2 onto its back
+        # (87 %); smoothed 0 % chatter, and the go2 on its back 24 % (20 000 steps, seed 0)
+        "sox": {"controller.s4avg": 2},
     },
     metrics="homeokinesis.analysis.metrics:model_run_metrics",
     metric_columns="homeokinesis.analysis.metrics:model_metric_columns",
