@@ -134,6 +134,10 @@ def _summary(run_dir: Path) -> None:
         width = max(len(k) for k in shown)
         for k, v in shown.items():
             print(f"  {k:<{width}}  {v:.4g}" if isinstance(v, float) else f"  {k:<{width}}  {v}")
+    from homeokinesis.analysis.hints import hint_lines
+
+    for line in hint_lines(m, color=sys.stdout.isatty()):
+        print(f"  ! {line}")
     print(
         f"metrics: {metrics_path}; plots: {run_dir / 'plots'}; report: {run_dir / 'report.html'}",
         file=sys.stderr,

@@ -48,6 +48,23 @@ AGENT_METRICS: dict[str, str] = {
     "SATURATION_LEVEL (0.99).",
     "saturation_fraction_max": "The most saturated motor's share of logged rows with |y_i| > "
     "SATURATION_LEVEL (0.99): the largest entry of saturation_fraction.",
+    "saturation_fraction_mean": "Share of the (logged row, motor) pairs with |y_i| > "
+    "SATURATION_LEVEL (0.99): the mean of saturation_fraction. Above SATURATION_MOST (50 %) "
+    "the run's summary says it saturates most of the time.",
+    "chatter_fraction": "Share of the (step, motor) pairs in which the motor value changes "
+    "sign with a jump larger than CHATTER_JUMP (1): y_i(t-1) y_i(t) < 0 and |y_i(t) - "
+    "y_i(t-1)| > 1, over consecutive steps; target under CHATTER_MAX (5 %), above it the "
+    "summary warns. Null when log_every > 1.",
+    "chatter_fraction_max": "The most chattering motor's share of steps with such a jump "
+    "across zero (see chatter_fraction).",
+    "chatter_motor": "The name of the most chattering motor (its channel name).",
+    "chatter_fraction_note": "Why chatter_fraction was not computed.",
+    "mujoco_resets": "How often MuJoCo reset the simulation (unstable physics: it resets the "
+    "state and warns), from the signals column mujoco_resets; 0 when the run logs none. "
+    "Every behaviour metric leaves out the rows at which a reset happened, and every "
+    "difference (speed, path step, sign change, window) across one.",
+    "mujoco_reset_first_step": "The first logged step by which MuJoCo had reset the "
+    "simulation; null without a reset.",
     "flip_fraction": "Share of consecutive row pairs in which more than FLIP_MAJORITY (half) "
     "of the motors change sign (y_i(t) y_i(t+1) < 0): the period-2 regime of a negative "
     "det L that the paper warns of. Null when log_every > 1.",
@@ -60,12 +77,23 @@ AGENT_METRICS: dict[str, str] = {
     "rows; null where A is not logged.",
     "param_abs_max": "Largest |entry| of C and A over the logged params rows; null without "
     "a params stream.",
-    # the snake (and, for the onset, a model file)
-    "motion_onset_step": "Motion onset, control step: with a(t) = mean over the joints of "
-    "|joint speed| / top speed (a model file: / model.speed) and m(k) the mean of a over "
-    "the ONSET_WINDOW_STEPS (100) steps from k, the step after the last window with m <= "
-    "ONSET_THRESHOLD (0.15): from then on every window stays above 0.15 to the end of the "
-    "run. Null if the last window is quiet.",
+    # the snake (and, for the onset and activity, a model file)
+    "motion_onset_step": "Motion onset, control step: with a(t) = mean over the actuated "
+    "joints of |joint speed| / top speed (a model file: from the logged joint positions, / "
+    "model.speed) and m(k) the mean of a over the ONSET_WINDOW_STEPS (100) steps from k, a "
+    "window is active when m > ONSET_THRESHOLD (0.15); the onset is the first step from "
+    "which every window stays active for ONSET_STRETCH_STEPS (1 000 steps, 10 s at 10 ms) or "
+    "to the end of the run if it ends sooner. Null without such a stretch.",
+    "last_quiet_step": "The step after the last quiet window (m <= 0.15, see "
+    "motion_onset_step): from then on every window stays active to the end of the run "
+    "(the motion onset's meaning before; a quiet spell late in a run moves it there). Null "
+    "if the last window is quiet.",
+    "active_fraction": "Share of the 100-step windows that are active (the stamper: that "
+    "rock, amplitude above OSC_THRESHOLD 0.1), rows at MuJoCo resets left out.",
+    "end_active_fraction": "Share of the windows starting in the last DEAD_WINDOW_STEPS "
+    "(5 000) steps that are active (the whole run if shorter).",
+    "dead": "True when no window in the last DEAD_WINDOW_STEPS (5 000) steps is active: the "
+    "actuated joints (the stamper: its rocking) stopped moving; the summary warns.",
     "motion_onset_note": "Why motion_onset_step was not computed.",
     "c_self_coupling_dominant_fraction": "From the motion onset on, the share of (row i, "
     "params row) pairs in which |C_ii| is strictly the largest |entry| of row i of C, "
@@ -101,19 +129,25 @@ AGENT_METRICS: dict[str, str] = {
     "rewards are logged, never used by the controller).",
     "reward_total": "Sum of the rewards over every logged step (times log_every).",
     "reward_per_step": "Mean reward per logged step.",
-    "root_displacement": "Horizontal distance of the root body from its first to its last "
-    "logged position, m; null for a root that cannot move horizontally.",
+    "root_displacement": "Horizontal distance of the root body (the root of the tree that "
+    "holds the actuated joints, meta.json root_body) from its first to its last logged "
+    "position, m; null for a root that cannot move (no free or slide root joint).",
     "root_path_length": "Length of the root body's horizontal track, the sum of its "
-    "horizontal steps, m; null for a root that cannot move horizontally.",
+    "horizontal steps (none across a MuJoCo reset), m; null for a root that cannot move.",
     "root_area_covered": "Area of the convex hull of the root body's horizontal track, m^2; "
     "null for a root that cannot move horizontally.",
     "root_max_distance": "Largest horizontal distance of the root body from its start, m; "
     "null for a root that cannot move horizontally.",
+    "root_height": "Mean, min and max height of the root body, m; null for a fixed-base "
+    "robot (no free or slide root joint: no posture metrics).",
     "root_height.mean": "Mean height of the root body (root_z) over the logged rows, m.",
     "root_height.min": "Lowest height of the root body (root_z), m.",
     "root_height.max": "Highest height of the root body (root_z), m.",
     "upside_down_fraction": "Share of logged rows in which the root body's z axis points "
-    "down (root_up < 0).",
+    "down (root_up < 0); target for quadrupeds under 30 %; null for a fixed-base robot.",
+    "off_floor_fraction": "Share of logged rows with the root body above its lying height "
+    "(meta.json root_lying_height); null where that is not recorded or for a fixed-base "
+    "robot.",
     "joint_range_visited.*": "Share of this actuated joint's range visited: the range split "
     "into RANGE_BINS (20) equal bins, the share of bins holding a logged position.",
     "joint_range_visited_mean": "Mean over the actuated joints with a range of the share of "
@@ -128,22 +162,26 @@ AGENT_METRICS: dict[str, str] = {
     "when none.",
     "mujoco_warnings_total": "Sum of MuJoCo's warning counters of the run.",
     # the stamper
-    "oscillation_onset_step": f"Rocking onset, control step: the step after which "
-    f"{_STAMPER_AMPLITUDE} stays above OSC_THRESHOLD (0.1) up to the first scripted move "
-    f"(the end in free space); null if the phase ends calm.",
+    "oscillation_onset_step": f"Rocking onset, control step: the first step from which "
+    f"{_STAMPER_AMPLITUDE} stays above OSC_THRESHOLD (0.1) for ONSET_STRETCH_STEPS (1 000 "
+    f"steps), or up to the first scripted move if that comes sooner; null without such a "
+    f"stretch in free space.",
+    "last_quiet_oscillation_step": "The step after which the oscillation amplitude stays "
+    "above 0.1 up to the first scripted move (the end in free space): the rocking onset's "
+    "meaning before; the rocking statistics are taken from it; null if the phase ends calm.",
     "phase_onsets": "Per phase between scripted moves (free space, then after each move), "
-    "the step after which the oscillation amplitude stays above 0.1 to the phase's end; "
-    "null where a phase ends calm.",
+    "the step after which the oscillation amplitude stays above 0.1 to the phase's end "
+    "(the phase's last quiet step); null where a phase ends calm.",
     "event_steps": "First logged step of each phase after a scripted move (move_body event).",
     "dominant_frequency": "Peak frequency of the IR sensors' summed power spectrum (mean "
-    "removed, Hann window) from the rocking onset to the first move, Hz; null without an "
-    "onset.",
+    "removed, Hann window) from last_quiet_oscillation_step to the first move, Hz; null "
+    "without it.",
     "rocking_amplitude": "Median oscillation amplitude (IR value units, values in [0, 1]) "
-    "from the rocking onset to the first move; rocking means above 0.1.",
+    "from last_quiet_oscillation_step to the first move; rocking means above 0.1.",
     "rocking_tilt_x_amplitude": "Half the 5-95 percentile range of the trunk's roll "
-    "(tilt_x) from the rocking onset to the first move, rad.",
+    "(tilt_x) from last_quiet_oscillation_step to the first move, rad.",
     "rocking_tilt_y_amplitude": "Half the 5-95 percentile range of the trunk's pitch "
-    "(tilt_y) from the rocking onset to the first move, rad.",
+    "(tilt_y) from last_quiet_oscillation_step to the first move, rad.",
     "displacement": "Horizontal distance of the trunk from its start to where it is at the "
     "first scripted move (the end of free space), m.",
     "displacement_whole_run": "Horizontal distance of the trunk from the first to the last "
@@ -161,19 +199,20 @@ AGENT_METRICS: dict[str, str] = {
     "mean logarithmic decrement of its successive maxima.",
     "frequency_ratio": "dominant_frequency divided by the nearest free-swing eigenfrequency "
     "(roll or pitch, nearest on a log scale).",
-    "c_rocking_mean": "Mean controller matrix C over the params rows from the rocking onset "
-    "to the first move (rows: motors, columns: sensors).",
+    "c_rocking_mean": "Mean controller matrix C over the params rows from "
+    "last_quiet_oscillation_step to the first move (rows: motors, columns: sensors).",
     "c_row_difference_share": "Per row i of c_rocking_mean: |C_i0 - C_i1| / (|C_i0 - C_i1| + "
     "|C_i0 + C_i1|); 1 = driven by the difference of the two sensors, 0 = by their sum.",
-    "sensor_mean": "Mean sensor vector x at the params rows from the rocking onset to the "
-    "first move.",
-    "mean_Cx": "Mean of C x at the params rows from the rocking onset to the first move.",
-    "mean_h": "Mean controller bias h at the params rows from the rocking onset to the first move.",
-    "mean_z": "Mean of z = C x + h, the neurons' input, at the params rows from the rocking "
-    "onset to the first move.",
+    "sensor_mean": "Mean sensor vector x at the params rows from last_quiet_oscillation_step "
+    "to the first move.",
+    "mean_Cx": "Mean of C x at the params rows from last_quiet_oscillation_step to the first move.",
+    "mean_h": "Mean controller bias h at the params rows from last_quiet_oscillation_step "
+    "to the first move.",
+    "mean_z": "Mean of z = C x + h, the neurons' input, at the params rows from "
+    "last_quiet_oscillation_step to the first move.",
     "c_abs_mean_first_100": "Mean |C_ij| over the first 10 params rows (the first 100 steps "
     "at param_log_every = 10).",
-    "c_abs_mean_at_onset": "Mean |C_ij| in the last params row before the rocking onset.",
+    "c_abs_mean_at_onset": "Mean |C_ij| in the last params row before last_quiet_oscillation_step.",
 }
 for _stat, _text in _CA_STATS.items():
     AGENT_METRICS[_stat] = f"{_text}, averaged before onset, after onset and at the end."
@@ -223,8 +262,19 @@ ENTANGLEMENT_METRICS: dict[str, str] = {
 
 #: ``metrics.json["thresholds"]``: the constants of the definitions above.
 THRESHOLD_DOCS: dict[str, str] = {
-    "thresholds.ONSET_THRESHOLD": "Motion onset: the windowed mean of |x| must stay strictly "
-    "above this for the rest of the run.",
+    "thresholds.ONSET_THRESHOLD": "Motion onset: a window is active when the windowed mean "
+    "of the joint speed / top speed is strictly above this.",
+    "thresholds.ONSET_STRETCH_STEPS": "Motion and rocking onset: every window must stay "
+    "active for this many control steps from the onset (10 s at 10 ms: longer than a noise "
+    "burst or a fall's bounce, short against a run).",
+    "thresholds.CHATTER_JUMP": "Chatter: a sign change of a motor counts when its jump "
+    "|y(t) - y(t-1)| is strictly above this.",
+    "thresholds.CHATTER_MAX": "Chatter: above this share of (step, motor) pairs the summary "
+    "warns (the target is less).",
+    "thresholds.SATURATION_MOST": "Saturation: above this share of saturated (row, motor) "
+    "pairs the summary warns.",
+    "thresholds.DEAD_WINDOW_STEPS": "Liveness: the body is dead when no window starting in "
+    "the last this many steps is active.",
     "thresholds.ONSET_WINDOW_STEPS": "Motion onset: length of the sliding window, control steps.",
     "thresholds.AFTER_WINDOW_STEPS": "C/A statistics 'after onset' average the params rows "
     "with step in [onset, onset + this).",

@@ -11,6 +11,10 @@ the snake observables ``altitude_max`` and ``altitude_min``, each only where its
 exist. A robot's own metrics come from its registry entry (``metrics``, e.g. the
 stamper's, or :func:`model_metrics` for a model file); robots no longer registered get
 the generic metrics.
+
+MuJoCo resets (the signals column ``mujoco_resets``, :mod:`homeokinesis.analysis.behaviour`)
+are counted, and every behaviour metric leaves out the rows at which one happened and
+every difference of two rows that spans one.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from homeokinesis.analysis import behaviour as B
 from homeokinesis.analysis.cache import read_columns
 from homeokinesis.analysis.logs import (
     agent_matrix,
@@ -34,9 +39,10 @@ from homeokinesis.analysis.logs import (
 )
 from homeokinesis.errors import ConfigError, HomeokinesisError
 
-#: Motion onset: the windowed mean of |x| (mean over the joint channels of the absolute
-#: sensor value, i.e. the angular velocities scaled by the maximum speed) must stay
-#: strictly above this for the rest of the run.
+#: Motion onset: a window counts as active when the windowed mean of |x| (mean over the
+#: joint channels of the joint speed / top speed) is strictly above this; the onset is
+#: the first step after which every window stays active for ONSET_STRETCH_STEPS
+#: (analysis.behaviour).
 ONSET_THRESHOLD = 0.15
 #: Motion onset: length of the sliding window, control steps (ceil(100 / log_every) rows).
 ONSET_WINDOW_STEPS = 100
@@ -55,6 +61,11 @@ JUMP_THRESHOLD = 0.5
 MIN_JUMP_STEPS = 2
 #: Saturation: a motor value counts as saturated when |y_i| is strictly above this.
 SATURATION_LEVEL = 0.99
+#: Saturation "most of the time": the share of saturated (row, motor) pairs above which a
+#: run's summary warns.
+SATURATION_MOST = 0.5
+#: Chatter above this share of (step, motor) pairs: the summary warns (the target is less).
+CHATTER_MAX = 0.05
 #: Flip: a step pair counts when strictly more than this share of the motors change sign.
 FLIP_MAJORITY = 0.5
 #: Entanglement: an episode of contact counts when it lasts at least this many steps (2 s at
@@ -90,6 +101,9 @@ THRESHOLDS = {
     "ENTANGLE_MIN_STEPS": ENTANGLE_MIN_STEPS,
     "ENTANGLE_MAX_GAP_STEPS": ENTANGLE_MAX_GAP_STEPS,
     "AREA_GROWTH_STEPS": list(AREA_GROWTH_STEPS),
+    "SATURATION_MOST": SATURATION_MOST,
+    "CHATTER_MAX": CHATTER_MAX,
+    **B.BEHAVIOUR_THRESHOLDS,
 }
 
 _CONTACTS = re.compile(r"contacts/(.+)")
@@ -100,36 +114,61 @@ _CONTACTS = re.compile(r"contacts/(.+)")
 
 def activity(x: np.ndarray) -> np.ndarray:
     """Mean over channels of |x|, (T,) from x: (T, n); non-finite values count as 0."""
-    return np.nan_to_num(np.abs(x), nan=0.0, posinf=0.0, neginf=0.0).mean(axis=1)
+    return B.row_activity(x)
 
 
-def motion_onset_step(steps: np.ndarray, x: np.ndarray, log_every: int = 1) -> int | None:
-    """First step after which the windowed activity stays above ONSET_THRESHOLD.
+def onset_windows(
+    x: np.ndarray, log_every: int = 1, segment: np.ndarray | None = None
+) -> np.ndarray:
+    """Whether each ONSET_WINDOW_STEPS window is active, (T - w + 1,) from x: (T, n).
 
-    With a(t) = mean_i |x_i(t)| and m(k) = mean of a over the w = ceil(ONSET_WINDOW_STEPS /
-    log_every) rows k .. k+w-1, the onset is the step of row k* + 1, where k* is the last
-    window start with m(k*) <= ONSET_THRESHOLD; the step of the first row if there is none.
+    With a(t) = mean_i |x_i(t)| and m(k) the mean of a over the w = ceil(ONSET_WINDOW_STEPS
+    / log_every) rows k .. k+w-1, window k is active when m(k) > ONSET_THRESHOLD; a window
+    that spans a MuJoCo reset (two ``segment`` labels) is not.
+    """
+    w = math.ceil(ONSET_WINDOW_STEPS / max(1, int(log_every)))
+    m = B.windowed_mean(activity(x), w, segment)
+    return np.nan_to_num(m, nan=-np.inf) > ONSET_THRESHOLD
+
+
+def motion_onset_step(
+    steps: np.ndarray, x: np.ndarray, log_every: int = 1, segment: np.ndarray | None = None
+) -> int | None:
+    """First step after which the activity stays up for ONSET_STRETCH_STEPS.
+
+    The step of the first window start k (:func:`onset_windows`) from which every window
+    is active for ceil(ONSET_STRETCH_STEPS / log_every) windows, or up to the last window
+    if fewer remain.
 
     Args:
         steps: (T,) control steps of the rows.
-        x: (T, n) sensor values.
+        x: (T, n) motion channels (joint speed / top speed).
         log_every: control steps per logged row.
+        segment: (T,) segment labels (analysis.behaviour.segments), None without resets.
 
     Returns:
-        The onset step, or None if the last window is not above the threshold (or the run
-        is shorter than one window).
+        The onset step, or None if there is no such stretch (or the run is shorter than
+        one window).
     """
-    w = math.ceil(ONSET_WINDOW_STEPS / max(1, int(log_every)))
-    a = activity(x)
-    if len(a) < w:
-        return None
-    c = np.concatenate(([0.0], np.cumsum(a)))
-    m = (c[w:] - c[:-w]) / w
-    quiet = np.flatnonzero(~(m > ONSET_THRESHOLD))
-    if len(quiet) == 0:
-        return int(steps[0])
-    k = int(quiet[-1])
-    return None if k + 1 >= len(m) else int(steps[k + 1])
+    k = B.onset_row(onset_windows(x, log_every, segment), B.stretch_windows(log_every))
+    return None if k is None else int(steps[k])
+
+
+def last_quiet_step(
+    steps: np.ndarray, x: np.ndarray, log_every: int = 1, segment: np.ndarray | None = None
+) -> int | None:
+    """The step after the last quiet window: from it every window is active to the end of
+    the run (the motion onset's meaning before the stretch rule).
+
+    With the windows of :func:`onset_windows`, the step of row k* + 1, where k* is the last
+    window start that is not active; the step of the first row if there is none.
+
+    Returns:
+        That step, or None if the last window is quiet (or the run is shorter than one
+        window).
+    """
+    k = B.last_quiet_row(onset_windows(x, log_every, segment))
+    return None if k is None else int(steps[k])
 
 
 def episodes(
@@ -245,10 +284,22 @@ def hull_area_growth(steps: np.ndarray, xy: np.ndarray, at_steps: list[int]) -> 
     return out
 
 
-def path_length(xy: np.ndarray) -> float:
-    """Sum of |Δ(x, y)| between consecutive finite rows of (T, 2), m."""
-    p = xy[np.isfinite(xy).all(axis=1)]
-    return float(np.hypot(*np.diff(p, axis=0).T).sum()) if len(p) > 1 else 0.0
+def path_length(xy: np.ndarray, segment: np.ndarray | None = None) -> float:
+    """Sum of |Δ(x, y)| between consecutive finite rows of (T, 2) in one segment, m.
+
+    Args:
+        xy: (T, 2) positions, m.
+        segment: (T,) segment labels; a step between two segments (a MuJoCo reset) is
+            not counted. None: one segment.
+    """
+    fin = np.isfinite(xy).all(axis=1)
+    p = xy[fin]
+    if len(p) < 2:
+        return 0.0
+    d = np.hypot(*np.diff(p, axis=0).T)
+    if segment is not None:
+        d = d[B.same_segment(np.asarray(segment)[fin], len(p))]
+    return float(d.sum())
 
 
 def saturation_fraction(y: np.ndarray) -> np.ndarray:
@@ -256,13 +307,14 @@ def saturation_fraction(y: np.ndarray) -> np.ndarray:
     return (np.abs(y) > SATURATION_LEVEL).mean(axis=0) if len(y) else np.full(y.shape[1], np.nan)
 
 
-def flip_fraction(y: np.ndarray) -> float:
+def flip_fraction(y: np.ndarray, segment: np.ndarray | None = None) -> float:
     """Share of consecutive row pairs in which more than FLIP_MAJORITY of the motors change
-    sign (y_i(t) * y_i(t+1) < 0), from y: (T, n)."""
+    sign (y_i(t) * y_i(t+1) < 0), from y: (T, n); pairs across a MuJoCo reset (two
+    ``segment`` labels) are left out."""
     if len(y) < 2 or y.shape[1] == 0:
         return math.nan
-    flips = (y[1:] * y[:-1] < 0).sum(axis=1)
-    return float((flips > FLIP_MAJORITY * y.shape[1]).mean())
+    flips = (y[1:] * y[:-1] < 0).sum(axis=1)[B.same_segment(segment, len(y))]
+    return float((flips > FLIP_MAJORITY * y.shape[1]).mean()) if len(flips) else math.nan
 
 
 def phase_means(p_steps: np.ndarray, per_row: np.ndarray, onset: int | None) -> dict:
@@ -352,9 +404,11 @@ def compute_metrics(run_dir: str | Path) -> dict:
         entry = _entry(a)
         if entry is not None and entry.metric_columns is not None:
             wanted += [c for c in entry.resolve("metric_columns")(a, names) if c in names]
+    wanted += [B.RESET_COLUMN] if B.RESET_COLUMN in names else []
     sig = read_columns(run_dir, "signals", list(dict.fromkeys(wanted)))
     par = read_columns(run_dir, "params") if has_stream(run_dir, "params") else None
-    steps = sig["step"]
+    resets = B.reset_metrics(sig)
+    steps = sig["step"]  # every logged row: the run's extent
 
     out: dict = {
         "run": {
@@ -369,8 +423,10 @@ def compute_metrics(run_dir: str | Path) -> dict:
         "agents": {},
     }
     scale = speed_scale(run_dir, log_every)
+    # the behaviour metrics leave out the rows at which MuJoCo reset the simulation
+    sig = B.without_resets(sig)
     for a in agents:
-        res = _agent_metrics(a, shapes[a["prefix"]], sig, par, log_every, scale)
+        res = {**resets, **_agent_metrics(a, shapes[a["prefix"]], sig, par, log_every, scale)}
         entry = _entry(a)
         if entry is not None and entry.metrics is not None:
             res.update(entry.resolve("metrics")(a, sig, par, meta, run_dir))
@@ -379,7 +435,9 @@ def compute_metrics(run_dir: str | Path) -> dict:
         out["agents"][a["prefix"]] = res
     pairs = {m.group(1): sig[m.group(0)] for c in wanted if (m := _CONTACTS.fullmatch(c))}
     if pairs:
-        out["entanglement"] = {k: _entanglement(steps, v, log_every) for k, v in pairs.items()}
+        kept = sig["step"]
+        out["entanglement"] = {k: _entanglement(kept, v, log_every) for k, v in pairs.items()}
+    out.update(resets)
     if agents:
         for key, value in out["agents"][agents[0]["prefix"]].items():
             out.setdefault(key, value)
@@ -429,18 +487,51 @@ def agent_shape(agent: dict, names: list[str]) -> tuple[int, int]:
     return (int(ns) if ns is not None else count("x"), int(nm) if nm is not None else count("y"))
 
 
-def joint_speed(x: np.ndarray, scale: float | None) -> np.ndarray:
+def joint_speed(
+    x: np.ndarray, scale: float | None, segment: np.ndarray | None = None
+) -> np.ndarray:
     """Joint speed / top speed, (T, n), from the sensors x: (T, n).
 
     Velocity sensors (``scale`` None) are that already. Angle sensors x = q / range give
     it from consecutive rows: |x_t - x_{t-1}| * scale, with scale = range / (control
-    interval * top speed) (see :func:`speed_scale`); the first row is 0.
+    interval * top speed) (see :func:`speed_scale`); the first row, and the first row
+    after a MuJoCo reset (a new ``segment`` label), is 0.
     """
     if scale is None:
         return x
-    out = np.zeros_like(x)
-    out[1:] = np.abs(np.diff(x, axis=0)) * scale
+    return position_speed(x, scale, segment)
+
+
+def position_speed(q: np.ndarray, scale: float, segment: np.ndarray | None = None) -> np.ndarray:
+    """|q_t - q_{t-1}| * scale, (T, n) from positions q: (T, n); 0 in the first row and in
+    each row whose difference spans a MuJoCo reset (two ``segment`` labels)."""
+    out = np.zeros_like(q, dtype=np.float64)
+    out[1:] = np.abs(np.diff(q, axis=0)) * scale
+    if segment is not None:
+        out[1:][~B.same_segment(segment, len(q))] = 0.0
     return out
+
+
+#: The names of :func:`behaviour.activity_metrics`'s results in an agent's metrics.
+_ACTIVITY_NAMES = {
+    "onset": "motion_onset_step",
+    "last_quiet": "last_quiet_step",
+    "active_fraction": "active_fraction",
+    "end_active_fraction": "end_active_fraction",
+    "dead": "dead",
+}
+
+
+def _activity(steps: np.ndarray, active: np.ndarray, log_every: int) -> dict:
+    """Onset, last quiet step, active shares and liveness under the agent metrics' names."""
+    got = B.activity_metrics(steps, active, log_every)
+    return {_ACTIVITY_NAMES[k]: v for k, v in got.items()}
+
+
+def _motor_name(agent: dict, i: int, n_motors: int) -> str:
+    """Motor i's channel name from meta.json, else ``y{i}``."""
+    names = agent.get("channel_names") or []
+    return str(names[i]) if len(names) == n_motors else f"y{i}"
 
 
 def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
@@ -480,18 +571,26 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
     steps = sig["step"]
     x, y = agent_vectors(sig, p, "x", ns), agent_vectors(sig, p, "y", nm)
     E = sig.get(f"{p}/E")
+    seg = B.segments(sig)
     res: dict = {"robot": agent.get("robot"), "n_sensors": ns, "n_motors": nm}
     res["E_median"] = _nanmedian(E) if E is not None else None
     sat = saturation_fraction(y)
     res["saturation_fraction"] = sat
     res["saturation_fraction_max"] = float(np.max(sat)) if len(sat) else None
+    res["saturation_fraction_mean"] = float(np.mean(sat)) if len(sat) else None
     if log_every == 1:
-        res["flip_fraction"] = flip_fraction(y)
+        res["flip_fraction"] = flip_fraction(y, seg)
+        share, per_motor = B.chatter(y, seg)
+        res["chatter_fraction"] = share
+        worst = int(np.nanargmax(per_motor)) if np.isfinite(per_motor).any() else None
+        res["chatter_fraction_max"] = None if worst is None else float(per_motor[worst])
+        res["chatter_motor"] = None if worst is None else _motor_name(agent, worst, nm)
     else:
+        note = f"not computed: log_every = {log_every}, consecutive rows are not consecutive steps"
         res["flip_fraction"] = None
-        res["flip_fraction_note"] = (
-            f"not computed: log_every = {log_every}, consecutive rows are not consecutive steps"
-        )
+        res["flip_fraction_note"] = note
+        res["chatter_fraction"] = res["chatter_fraction_max"] = res["chatter_motor"] = None
+        res["chatter_fraction_note"] = note
 
     C = A = None
     if par is not None:
@@ -513,8 +612,9 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
 
     if not all(f"{p}/{o}" in sig for o in SNAKE_OBSERVABLES):
         return res
-    onset = motion_onset_step(steps, joint_speed(x, scale), log_every)
-    res["motion_onset_step"] = onset
+    speed = joint_speed(x, scale, seg)
+    res.update(_activity(steps, onset_windows(speed, log_every, seg), log_every))
+    onset = res["motion_onset_step"]
     if C is not None and A is not None:
         ps = par["step"]
         res["c_diag_mean"] = phase_means(ps, diag_mean(C), onset)
@@ -539,7 +639,7 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
         at += [] if last in at else [last]
         growth = hull_area_growth(steps, xy, at)
         area_at = {g["step"]: g["area"] for g in growth}
-        res["center_path_length"] = path_length(xy)
+        res["center_path_length"] = path_length(xy, seg)
         res["center_area_covered"] = growth[-1]["area"]
         res["center_area_growth"] = growth
         res["center_area_10000"] = area_at.get(10_000)
@@ -551,26 +651,29 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
 
 
 def model_joint_speed(
-    agent: dict, sig: dict, x: np.ndarray, log_every: int, control_interval: float
+    agent: dict,
+    sig: dict,
+    x: np.ndarray,
+    log_every: int,
+    control_interval: float,
+    segment: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """Joint speed / nominal speed of a model file's actuated joints, (T, k).
 
-    With ``model.sensors = "joint_velocity"`` the sensors are that already
-    (x_i = qdot_i / speed). Otherwise it comes from the logged joint positions of
-    consecutive rows: |q_t - q_{t-1}| / (control_interval * speed), the first row 0; None
-    when ``log_every`` > 1 (consecutive rows are not consecutive steps) or no joint is
-    logged.
+    The physics, not the sensors: from the logged joint positions of consecutive rows,
+    |q_t - q_{t-1}| / (control_interval * speed) (``model.speed``), 0 in the first row and
+    in a row whose difference spans a MuJoCo reset. With ``log_every`` > 1 (consecutive
+    rows are not consecutive steps) the ``joint_velocity`` sensors (x_i = qdot_i / speed)
+    stand in; None with neither.
     """
     ch = agent.get("characterization") or {}
+    cols = [j["qpos_column"] for j in ch.get("joints") or [] if j.get("qpos_column") in sig]
+    if cols and log_every == 1:
+        q = np.column_stack([sig[c] for c in cols])
+        return position_speed(q, 1.0 / (control_interval * float(ch.get("speed", 10.0))), segment)
     if ch.get("sensors_choice") == "joint_velocity":
         return x
-    cols = [j["qpos_column"] for j in ch.get("joints") or [] if j.get("qpos_column") in sig]
-    if not cols or log_every != 1:
-        return None
-    q = np.column_stack([sig[c] for c in cols])
-    out = np.zeros_like(q)
-    out[1:] = np.abs(np.diff(q, axis=0)) / (control_interval * float(ch.get("speed", 10.0)))
-    return out
+    return None
 
 
 def range_visited(q: np.ndarray, lo: float, hi: float, bins: int = RANGE_BINS) -> float:
@@ -608,50 +711,61 @@ def model_metrics(
 ) -> dict:
     """The metrics of any body, for an agent whose body is a model file.
 
-    - ``motion_onset_step``: the snake's definition (:func:`motion_onset_step`) on the
-      actuated joints' speed / ``model.speed`` (:func:`model_joint_speed`): the step after
-      which the 100-step mean of a(t) = mean_i |qdot_i| / speed stays above
-      ONSET_THRESHOLD (0.15) to the end of the run; null if it does not.
+    ``sig`` holds the rows without MuJoCo resets (compute_metrics), with the
+    ``mujoco_resets`` column as their segment label where the run had any.
+
+    - ``motion_onset_step``, ``last_quiet_step``, ``active_fraction``,
+      ``end_active_fraction``, ``dead``: the snake's definitions (:func:`onset_windows`,
+      :func:`behaviour.activity_metrics`) on the actuated joints' speed / ``model.speed``
+      (:func:`model_joint_speed`): a 100-step window is active when the mean of
+      a(t) = mean_i |qdot_i| / speed is above ONSET_THRESHOLD (0.15); the onset is the
+      first step after which the windows stay active for ONSET_STRETCH_STEPS; dead: no
+      active window in the last DEAD_WINDOW_STEPS.
     - ``root_displacement``: horizontal distance of the root body from its first to its
       last logged position, m; ``root_path_length``: the sum of its horizontal steps, m;
       ``root_area_covered``: area of the convex hull of its horizontal track, m^2;
       ``root_max_distance``: its largest horizontal distance from the start, m. Only for
-      a root that can move horizontally (a free or a slide joint), else null.
-    - ``root_height``: mean, min and max of the root body's height (``root_z``), m;
+      a root that can move (a free or a slide joint), else null.
+    - posture, only for a root that can move (a fixed-base robot has none, null):
+      ``root_height``: mean, min and max of the root body's height (``root_z``), m;
       ``upside_down_fraction``: share of rows in which the root body's z axis points
-      down (``root_up`` < 0).
+      down (``root_up`` < 0); ``off_floor_fraction``: share of rows with the root above
+      its lying height (meta.json ``root_lying_height``; null where not recorded).
     - ``joint_range_visited``: per actuated joint with a range, the share of its range
       visited (:func:`range_visited`, RANGE_BINS bins), from the logged ``qpos``;
       ``joint_range_visited_mean`` and ``_min`` over those joints.
     - ``mujoco_warnings``: MuJoCo's warning counters of the run (mujoco_warnings.json, {}
       when none), ``mujoco_warnings_total`` their sum.
 
-    Flips (``flip_fraction``), saturation (``saturation_fraction``) and the parameter
-    checks (``nonfinite_params``, ``param_abs_max``) are the generic metrics of every agent.
+    Flips, chatter, saturation and the parameter checks are the generic metrics of every
+    agent; ``mujoco_resets`` the run's.
     """
     p = agent["prefix"]
     ch = agent.get("characterization") or {}
     steps = sig["step"]
+    seg = B.segments(sig)
     res: dict = {}
     ns = int(agent.get("n_sensors") or 0)
     x = agent_vectors(sig, p, "x", ns)
-    speed = model_joint_speed(agent, sig, x, log_every, control_interval)
-    res["motion_onset_step"] = None if speed is None else motion_onset_step(steps, speed, log_every)
+    speed = model_joint_speed(agent, sig, x, log_every, control_interval, seg)
     if speed is None:
-        res["motion_onset_note"] = "not computed: needs every step logged (log_every = 1)"
+        res.update(_activity(steps, np.zeros(0, dtype=bool), log_every))
+        res["motion_onset_note"] = (
+            "not computed: needs every step logged (log_every = 1) or joint_velocity sensors"
+        )
+    else:
+        res.update(_activity(steps, onset_windows(speed, log_every, seg), log_every))
     has = all(f"{p}/{o}" in sig for o in MODEL_OBSERVABLES)
-    if has and len(steps):
+    moves = bool(ch.get("root_moves", True))
+    if has and len(steps) and moves:
         rx, ry, rz = (sig[f"{p}/root_{c}"] for c in "xyz")
         xy = np.column_stack((rx, ry))
         fin = xy[np.isfinite(xy).all(axis=1)]
-        if ch.get("root_moves", True) and len(fin):
+        if len(fin):
             res["root_displacement"] = float(np.hypot(*(fin[-1] - fin[0])))
-            res["root_path_length"] = path_length(xy)
+            res["root_path_length"] = path_length(xy, seg)
             res["root_area_covered"] = hull_area(xy)
             res["root_max_distance"] = float(np.hypot(*(fin - fin[0]).T).max())
-        else:
-            for k in ("displacement", "path_length", "area_covered", "max_distance"):
-                res[f"root_{k}"] = None
         z = rz[np.isfinite(rz)]
         res["root_height"] = {
             "mean": float(z.mean()) if len(z) else None,
@@ -660,6 +774,12 @@ def model_metrics(
         }
         up = sig[f"{p}/root_up"]
         res["upside_down_fraction"] = float((up < 0).mean())
+        lying = ch.get("root_lying_height")
+        res["off_floor_fraction"] = None if lying is None else float((rz > float(lying)).mean())
+    for k in ("displacement", "path_length", "area_covered", "max_distance", "height"):
+        res.setdefault(f"root_{k}", None)
+    res.setdefault("upside_down_fraction", None)
+    res.setdefault("off_floor_fraction", None)
     visited = {}
     for j in ch.get("joints") or []:
         col = j.get("qpos_column")

@@ -6,7 +6,10 @@ to the second event (the corner), phase 2 to the end (pulled back), and so on.
 
 Rocking is measured on the two infrared sensors: the oscillation amplitude at step k
 is half the peak-to-peak range of a sensor over the OSC_WINDOW_S window from step k,
-the larger of the two sensors.
+the larger of the two sensors. The rays see the floor (and the walls) from the rocking
+trunk, so the amplitude measures the body's motion, in [0, 1] whatever the wiring: the
+stamper's activity and liveness are judged on it. Rows at which MuJoCo reset are left
+out (compute_metrics), and a window across a reset is neither calm nor rocking.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from homeokinesis.analysis import behaviour as B
 from homeokinesis.analysis.logs import agent_matrix, agent_vectors
 
 #: Window of the oscillation amplitude, s (100 control steps at 10 ms; about two periods
@@ -41,7 +45,8 @@ def window_amplitude(x: np.ndarray, window: int) -> np.ndarray:
 
 
 def onset_in(amp: np.ndarray, start: int, stop: int, window: int) -> int | None:
-    """First row r in [start, stop) after which every window inside the phase rocks.
+    """The row after the phase's last calm window: from it every window inside the phase
+    rocks (the last quiet row of the phase).
 
     Windows starting at r.. stop - window are considered (those wholly in the phase).
     None if the phase's last window is calm or the phase is shorter than a window.
@@ -56,6 +61,21 @@ def onset_in(amp: np.ndarray, start: int, stop: int, window: int) -> int | None:
     if calm[-1] == len(seg) - 1:
         return None
     return start + int(calm[-1]) + 1
+
+
+def sustained_onset_in(
+    amp: np.ndarray, start: int, stop: int, window: int, stretch: int
+) -> int | None:
+    """First row r in [start, stop) from which every window inside the phase rocks for
+    ``stretch`` windows (or up to the phase's last window, if fewer remain).
+
+    None if there is none or the phase is shorter than a window.
+    """
+    last = stop - window
+    if last < start:
+        return None
+    r = B.onset_row(np.nan_to_num(amp[start : last + 1], nan=-np.inf) > OSC_THRESHOLD, stretch)
+    return None if r is None else start + r
 
 
 def dominant_frequency(x: np.ndarray, dt: float) -> float | None:
@@ -91,14 +111,25 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
     x = agent_vectors(sig, p, "x", ns)
     window = max(1, round(OSC_WINDOW_S / dt))  # in logged rows
     amp = window_amplitude(x, window)
+    segment = B.segments(sig)
+    if segment is not None and len(amp):
+        amp[segment[window - 1 :] != segment[: len(amp)]] = np.nan  # a window across a MuJoCo reset
     bounds = _phase_bounds(steps, meta)
     res: dict = {}
     onsets = []
     for a, b in bounds:
         r = onset_in(amp, a, b, window)
         onsets.append(None if r is None else int(steps[r]))
-    res["oscillation_onset_step"] = onsets[0]
+    stretch = B.stretch_windows(log_every)
+    r_on = sustained_onset_in(amp, *bounds[0], window, stretch)
+    res["oscillation_onset_step"] = None if r_on is None else int(steps[r_on])
+    res["last_quiet_oscillation_step"] = onsets[0]
     res["phase_onsets"] = onsets
+    rocking = np.nan_to_num(amp, nan=-np.inf) > OSC_THRESHOLD
+    live = B.activity_metrics(steps, rocking, log_every)
+    res["active_fraction"] = live["active_fraction"]
+    res["end_active_fraction"] = live["end_active_fraction"]
+    res["dead"] = live["dead"]
     event_steps = [int(steps[a]) for a, _ in bounds[1:]]
     for k, label in enumerate(PHASE_LABELS[1:], start=1):
         if k < len(bounds):
@@ -144,8 +175,12 @@ def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_ev
         xy = np.column_stack((tx, ty))
         res["displacement"] = float(np.hypot(*(xy[b0 - 1] - xy[a0])))
         res["displacement_whole_run"] = float(np.hypot(*(xy[-1] - xy[0])))
-        # in free space only: the scripted moves are jumps of metres, not walking
-        res["trunk_path_length"] = float(np.sum(np.hypot(*np.diff(xy[a0:b0], axis=0).T)))
+        # in free space only: the scripted moves are jumps of metres, not walking; a step
+        # across a MuJoCo reset is none either
+        d = np.hypot(*np.diff(xy[a0:b0], axis=0).T)
+        if segment is not None:
+            d = d[B.same_segment(segment[a0:b0], b0 - a0)]
+        res["trunk_path_length"] = float(np.sum(d))
     char = agent.get("characterization") or {}
     res["eigenfrequency"] = char
     f = res["dominant_frequency"]
