@@ -195,3 +195,71 @@ def multi_run(tmp_path: Path) -> Path:
         n,
     )
     return write_run(tmp_path / "multi", meta, signals, params, chunk_rows=1200)
+
+
+# --- a model-file body with a MuJoCo reset ---------------------------------------------------
+
+MODEL_STEPS = 8000
+MODEL_RESET_STEP = 3000
+
+
+def model_signals(t: np.ndarray, *, reset_at: int | None) -> dict[str, np.ndarray]:
+    """Two actuated joints (qpos7, qpos8) still before step 1000, then a triangle wave of
+    slope 0.02 rad per step (joint speed / model.speed 0.02 / (0.01 * 10) = 0.2 in every
+    row); the root walks 1 mm per step along x, upside down in [4000, 5000). At
+    ``reset_at`` MuJoCo resets: the count steps up, the root and the joints are back at
+    the start, motor 0 jumps across zero there."""
+    n = len(t)
+    local = t if reset_at is None else np.where(t >= reset_at, t - reset_at, t)
+    phase = np.clip(local - 1000, 0, None)
+    tri = 0.02 * np.where((phase // 100) % 2 == 0, phase % 100, 100 - phase % 100)
+    out: dict[str, np.ndarray] = {
+        "qpos7": tri,
+        "qpos8": -tri,
+        "body0/root_x": 0.001 * local,
+        "body0/root_y": np.zeros(n),
+        "body0/root_z": np.where((t >= 4000) & (t < 5000), 0.05, 0.3),
+        "body0/root_up": np.where((t >= 4000) & (t < 5000), -1.0, 1.0),
+    }
+    y0 = np.full(n, 0.4)
+    y0[6000:6100:2] = -0.7  # 100 pairs at which motor 0 jumps 1.1 across zero
+    if reset_at is not None:
+        y0[reset_at] = -0.9  # the reset row: its pairs would be chatter, they are left out
+        out["mujoco_resets"] = (t >= reset_at).astype(np.int64)
+    out["body0/y0"], out["body0/y1"] = y0, np.full(n, 0.2)
+    out["body0/x0"], out["body0/x1"] = np.zeros(n), np.zeros(n)
+    return out
+
+
+def model_agent(*, root_moves: bool = True, lying: float | None = None) -> dict:
+    joints = [
+        {"name": "hip", "type": "hinge", "range": [-1.0, 1.0], "qpos_column": "qpos7"},
+        {"name": "knee", "type": "hinge", "range": [-1.0, 1.0], "qpos_column": "qpos8"},
+    ]
+    ch = {"sensors_choice": "joint_velocity", "speed": 10.0, "root_body": "torso"}
+    ch |= {"free_root": root_moves, "root_moves": root_moves, "joints": joints}
+    if lying is not None:
+        ch["root_lying_height"] = lying
+    return {
+        **agent_meta("body0", "model", 2, ["root_x", "root_y", "root_z", "root_up"]),
+        "channel_names": ["hip", "knee"],
+        "characterization": ch,
+    }
+
+
+def write_model_run(
+    run_dir: Path,
+    *,
+    reset_at: int | None = MODEL_RESET_STEP,
+    root_moves: bool = True,
+    lying: float | None = None,
+) -> Path:
+    t = np.arange(MODEL_STEPS, dtype=np.int64)
+    signals = {"step": t, "time": t * 0.01, **model_signals(t, reset_at=reset_at)}
+    meta = run_meta([model_agent(root_moves=root_moves, lying=lying)], MODEL_STEPS)
+    return write_run(run_dir, meta, signals, None, chunk_rows=3000)
+
+
+@pytest.fixture
+def model_run(tmp_path: Path) -> Path:
+    return write_model_run(tmp_path / "model", lying=0.1)

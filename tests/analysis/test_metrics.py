@@ -16,6 +16,7 @@ from homeokinesis.analysis.metrics import (
     episodes,
     hull_area,
     hull_area_growth,
+    last_quiet_step,
     motion_onset_step,
     write_metrics,
 )
@@ -31,24 +32,32 @@ def test_motion_onset_by_the_window_rule(snake):
     # 0.02 + 0.0048 (k - 900) > 0.15 first and for good at k = 928
     assert snake["motion_onset_step"] == 928
     assert snake["agents"]["snake0"]["motion_onset_step"] == 928
+    # moving to the end: the old meaning gives the same step
+    assert snake["last_quiet_step"] == 928
+    assert snake["active_fraction"] == pytest.approx((11901 - 928) / 11901)
+    assert snake["end_active_fraction"] == 1.0 and snake["dead"] is False
 
 
 def test_motion_onset_edge_cases():
+    # each case for the onset (activity up for ONSET_STRETCH_STEPS) and for the last quiet
+    # step (the onset's old meaning): they agree where the motion lasts to the end
     t = np.arange(1000)
-    assert motion_onset_step(t, np.full((1000, 2), 0.5)) == 0
-    assert motion_onset_step(t, np.full((1000, 2), 0.1)) is None
-    assert motion_onset_step(t[:50], np.full((50, 2), 0.5)) is None  # shorter than a window
-    quiet_at_end = np.where(t < 999, 0.5, 0.0)[:, None]
-    # the last window (rows 900..999) averages 0.495: still moving
-    assert motion_onset_step(t, quiet_at_end) == 0
-    stops = np.where(t < 500, 0.5, 0.0)[:, None]
-    assert motion_onset_step(t, stops) is None
-    # log_every = 2: window of 50 rows; moving from step 1000 (row 500) on
-    steps = np.arange(0, 2000, 2)
-    x = np.where(steps < 1000, 0.02, 0.5)[:, None]
-    # window at row k holds k - 450 moving rows of 50: 0.02 + 0.48 (k - 450) / 50 > 0.15
-    # first at k - 450 = 14, row 464, step 928
-    assert motion_onset_step(steps, x, log_every=2) == 928
+    for onset in (motion_onset_step, last_quiet_step):
+        assert onset(t, np.full((1000, 2), 0.5)) == 0
+        assert onset(t, np.full((1000, 2), 0.1)) is None
+        assert onset(t[:50], np.full((50, 2), 0.5)) is None  # shorter than a window
+        quiet_at_end = np.where(t < 999, 0.5, 0.0)[:, None]
+        # the last window (rows 900..999) averages 0.495: still moving
+        assert onset(t, quiet_at_end) == 0
+        # moving for 500 steps, then still: no stretch of 1 000 steps, and a quiet end
+        stops = np.where(t < 500, 0.5, 0.0)[:, None]
+        assert onset(t, stops) is None
+        # log_every = 2: window of 50 rows; moving from step 1000 (row 500) on
+        steps = np.arange(0, 2000, 2)
+        x = np.where(steps < 1000, 0.02, 0.5)[:, None]
+        # window at row k holds k - 450 moving rows of 50: 0.02 + 0.48 (k - 450) / 50 > 0.15
+        # first at k - 450 = 14, row 464, step 928
+        assert onset(steps, x, log_every=2) == 928
 
 
 def test_c_and_a_statistics_around_onset(snake):
@@ -91,7 +100,19 @@ def test_centre_track(snake):
 def test_saturation_and_flips(snake):
     assert snake["saturation_fraction"] == pytest.approx([0.25, 0.0, 0.0, 0.0, 0.1])
     assert snake["saturation_fraction_max"] == pytest.approx(0.25)
+    assert snake["saturation_fraction_mean"] == pytest.approx(0.35 / 5)
     assert snake["flip_fraction"] == pytest.approx(6000 / 11999)
+
+
+def test_chatter_of_the_snake(snake):
+    # every motor value is 0.5 in size but motor 0's every 4th (1.0) and motor 4's every
+    # 10th (0.995): a sign change jumps 1.0 (not over 1) unless one of those is in the pair.
+    # Motor 0 changes sign at every pair: 2 999 + 3 000 pairs touch a 1.0; motor 4 up to
+    # the pair into step 6000: 600 + 600 touch a 0.995; motors 1-3 never jump over 1
+    assert snake["chatter_fraction"] == pytest.approx((5999 + 1200) / (5 * 11999))
+    assert snake["chatter_fraction_max"] == pytest.approx(5999 / 11999)
+    assert snake["chatter_motor"] == "joint0"
+    assert snake["mujoco_resets"] == 0 and snake["mujoco_reset_first_step"] is None
 
 
 def test_episode_rule():
@@ -189,6 +210,7 @@ def test_flip_fraction_needs_log_every_1(snake_run):
     m = compute_metrics(snake_run)
     assert m["flip_fraction"] is None
     assert "log_every = 2" in m["flip_fraction_note"]
+    assert m["chatter_fraction"] is None and "log_every = 2" in m["chatter_fraction_note"]
     assert not math.isnan(m["saturation_fraction_max"])
 
 

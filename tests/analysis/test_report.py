@@ -303,9 +303,11 @@ def _documented(name: str) -> bool:
 
 
 @pytest.mark.slow
-def test_every_metric_the_analysis_writes_has_a_definition(real_run, snake_run, multi_run):
+def test_every_metric_the_analysis_writes_has_a_definition(
+    real_run, snake_run, multi_run, model_run
+):
     missing = set()
-    for run in (snake_run, multi_run):
+    for run in (snake_run, multi_run, model_run):
         missing |= set(undefined_metrics(write_metrics(run)))
     missing |= set(undefined_metrics(json.loads((real_run / "metrics.json").read_text())))
     for module in (metrics, stamper):
