@@ -63,10 +63,9 @@ def _agent_hints(m: dict[str, Any]) -> list[Hint]:
         out.append(
             Hint(
                 "chatter",
-                f"chatter: the motors jump across zero in {_pct(chat)} of the steps{most}, "
-                f"above {_pct(CHATTER_MAX)}. Try a smaller motor amplitude"
-                f"{_motor_knob(m)}, joint position sensors for DEP (--set "
-                f"controller.rule=dep{_position_sensors(m)}) or a smaller world.timestep.",
+                f"chatter: the motors jump across zero in {_pct(chat)} of the (step, motor) "
+                f"pairs{most}, above {_pct(CHATTER_MAX)}. Try a smaller motor amplitude"
+                f"{_motor_knob(m)}, {_dep(m)} or a smaller world.timestep.",
             )
         )
     sat = m.get("saturation_fraction_mean")
@@ -102,15 +101,26 @@ def _agent_hints(m: dict[str, Any]) -> list[Hint]:
     return out
 
 
+#: Per robot, the setting that scales its motors' amplitude.
+_MOTOR_KNOBS = {
+    "model": "model.motor_scale",
+    "stamper": "body.max_angle",
+    "snake": "body.max_speed",
+}
+#: Per robot, the settings that give it joint position sensors.
+_POSITION_SENSORS = {"model": "model.sensors=joint_position", "snake": "body.sensors=angle"}
+
+
 def _motor_knob(m: dict[str, Any]) -> str:
-    return " (model.motor_scale)" if m.get("robot") == "model" else ""
+    knob = _MOTOR_KNOBS.get(str(m.get("robot")))
+    return f" ({knob})" if knob else ""
 
 
-def _position_sensors(m: dict[str, Any]) -> str:
-    return {
-        "model": " --set model.sensors=joint_position",
-        "snake": " --set body.sensors=angle",
-    }.get(str(m.get("robot")), "")
+def _dep(m: dict[str, Any]) -> str:
+    sensors = _POSITION_SENSORS.get(str(m.get("robot")))
+    if sensors is None:
+        return "the DEP rule (--set controller.rule=dep)"
+    return f"joint position sensors for DEP (--set controller.rule=dep --set {sensors})"
 
 
 def _pct(v: Any) -> str:
