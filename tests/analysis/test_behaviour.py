@@ -200,6 +200,7 @@ def test_without_the_reset_the_same_body_moves_from_977_to_the_end(tmp_path):
     assert m["motion_onset_step"] == m["last_quiet_step"] == 977
     assert m["root_path_length"] == pytest.approx(7.999)
     assert m["off_floor_fraction"] is None  # no lying height recorded
+    assert m["chatter_motor"] == "hip"
     assert m["chatter_fraction"] == pytest.approx(100 / (2 * 7999))
 
 

@@ -225,6 +225,7 @@ def test_agent_without_controller_params_or_meta_sizes(tmp_path):
     assert (m["n_sensors"], m["n_motors"]) == (1, 1)  # counted from the columns
     assert m["param_abs_max"] == {"C": None, "A": None}
     assert m["E_median"] is None and m["flip_fraction"] == 0.0
+    assert m["chatter_fraction"] == 0.0 and m["chatter_motor"] is None  # none to name
 
 
 def test_joint_speed_of_angle_sensors_is_their_difference_scaled():

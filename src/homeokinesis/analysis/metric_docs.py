@@ -57,7 +57,8 @@ AGENT_METRICS: dict[str, str] = {
     "summary warns. Null when log_every > 1.",
     "chatter_fraction_max": "The most chattering motor's share of steps with such a jump "
     "across zero (see chatter_fraction).",
-    "chatter_motor": "The name of the most chattering motor (its channel name).",
+    "chatter_motor": "The name of the most chattering motor (its channel name); null when "
+    "no motor chatters.",
     "chatter_fraction_note": "Why chatter_fraction was not computed.",
     "mujoco_resets": "How often MuJoCo reset the simulation (unstable physics: it resets the "
     "state and warns), from the signals column mujoco_resets; 0 when the run logs none. "

@@ -584,7 +584,9 @@ def _agent_metrics(agent, shape, sig, par, log_every, scale=None) -> dict:
         res["chatter_fraction"] = share
         worst = int(np.nanargmax(per_motor)) if np.isfinite(per_motor).any() else None
         res["chatter_fraction_max"] = None if worst is None else float(per_motor[worst])
-        res["chatter_motor"] = None if worst is None else _motor_name(agent, worst, nm)
+        # no motor to name when none chatters
+        chatters = worst is not None and per_motor[worst] > 0
+        res["chatter_motor"] = _motor_name(agent, worst, nm) if chatters else None
     else:
         note = f"not computed: log_every = {log_every}, consecutive rows are not consecutive steps"
         res["flip_fraction"] = None
