@@ -7,24 +7,13 @@ after the other (``homeokinesis run FILE --quiet``), then reads each run directo
 disk and writes the table of docs/real-robots.md and one picture per model (its last
 logged pose, rendered off-screen) into ``--pictures``.
 
-Per run, from the logs (the definitions of issue 20):
-
-- resets: MuJoCo's own resets of an unstable simulation, counted where the logged
-  ``time`` does not advance by one control interval (it jumps back to 0);
-- warnings: MuJoCo's warning counters at the end (mujoco_warnings.json), summed;
-- non-finite: metrics.json's ``nonfinite_params``;
-- active: the share of logged steps at which the actuated joints (hinges and slides
-  that actuators drive, or all the model's joints) move faster than 0.1 rad/s (or m/s)
-  in their mean absolute velocity, from ``qpos`` differences;
-- alive late: whether they still move, by the same test, at any step of the last 5 000;
-- chatter: the share of (step, motor) pairs where y changes sign with a jump larger
-  than 1, and the largest share of one motor;
-- saturation: the share of (step, motor) pairs with |y| > 0.99;
-- upside down: the share of steps with the root's z axis pointing down (root_up < 0),
-  for free-floating bodies; off floor: the share with the root higher than halfway
-  between its lying height and its start height, the lying height measured by letting
-  the body fall from its start with its actuators off for 3 s (the run's own model.xml);
-- path: the root's path length in the horizontal plane, m (resets left out).
+Per run, the run's own metrics.json (its definitions: docs or metric_docs.py): MuJoCo
+resets (``mujoco_resets``), warnings (``mujoco_warnings_total``), non-finite
+parameters, ``active_fraction``, alive late (not ``dead``: the actuated joints still move
+in the last 5 000 steps), ``chatter_fraction`` (y changes sign with a jump larger than 1)
+and its largest motor, the mean saturation, and for free-floating bodies
+``upside_down_fraction``, ``off_floor_fraction`` (above halfway between the lying and
+the start height) and ``root_path_length``.
 
 Resumable: a run directory that holds metrics.json is read, not run again.
 
@@ -41,8 +30,6 @@ import os
 import subprocess
 import sys
 from pathlib import Path
-
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "models"
@@ -99,69 +86,32 @@ def run(path: Path, rule: str, seed: int, steps: int, out: Path) -> None:
 
 
 def row(run_dir: Path) -> dict:
-    from homeokinesis.analysis.logs import read_meta, read_stream
-
+    """The table's entries of one run, from its metrics.json."""
     if not (run_dir / "metrics.json").is_file():
         failed = run_dir.parent / f"{run_dir.name}.failed"
         why = failed.read_text().strip().splitlines()[-1] if failed.is_file() else "missing"
         return {"runs": False, "why": why}
-    meta = read_meta(run_dir)
-    sig = read_stream(run_dir, "signals", verify=False)
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    warnings = json.loads((run_dir / "mujoco_warnings.json").read_text())
-    agent = meta["agents"][0]
-    prefix = agent["prefix"]
-    dt = float(meta["control_interval"]) * int(meta["log_every"])
-    time = sig["time"]
-    resets = np.flatnonzero(np.diff(time) < 0.5 * dt)
-    good = np.ones(len(time) - 1, bool)
-    good[resets] = False
-    y = np.array([sig[f"{prefix}/y{k}"] for k in range(agent["n_motors"])])
-    jump = (np.sign(y[:, 1:]) != np.sign(y[:, :-1])) & (np.abs(np.diff(y, axis=1)) > 1)
-    jump = jump[:, good]
-    char = agent.get("characterization", {})
-    cols = [j["qpos_column"] for j in char.get("joints", [])]
-    if not cols:
-        cols = [c for c in sig if c.startswith("qpos")]
-    q = np.array([sig[c] for c in cols])
-    speed = np.abs(np.diff(q, axis=1)).mean(axis=0) / dt
-    speed = np.where(good, speed, 0.0)
-    moving = speed > 0.1
-    late = max(1, len(moving) - 5000 // int(meta["log_every"]))
+    (agent,) = metrics["agents"].values()
     out = {
         "runs": True,
-        "resets": len(resets),
-        "warnings": int(sum(warnings.values())),
-        "nonfinite": int(metrics["agents"][prefix].get("nonfinite_params", 0)),
-        "active": float(moving[good].mean()) if good.any() else 0.0,
-        "alive_late": bool(moving[late:].any()),
-        "chatter": float(jump.mean()) if jump.size else 0.0,
-        "chatter_max": float(jump.mean(axis=1).max()) if jump.size else 0.0,
-        "saturation": float((np.abs(y) > 0.99).mean()),
+        "resets": int(metrics.get("mujoco_resets") or 0),
+        "warnings": int(agent.get("mujoco_warnings_total") or 0),
+        "nonfinite": int(agent.get("nonfinite_params") or 0),
+        "active": agent["active_fraction"],
+        "alive_late": not agent["dead"],
+        "chatter": agent["chatter_fraction"],
+        "chatter_max": agent["chatter_fraction_max"],
+        "saturation": agent["saturation_fraction_mean"],
     }
-    if char.get("free_root"):
-        up, z = sig[f"{prefix}/root_up"], sig[f"{prefix}/root_z"]
-        xy = np.stack([sig[f"{prefix}/root_x"], sig[f"{prefix}/root_y"]])
-        step = np.hypot(*np.diff(xy, axis=1))
-        lying = lying_height(run_dir, sig, f"{prefix}/{char['root_body']}")
-        out["upside_down"] = float((up < 0).mean())
-        out["off_floor"] = float((z > 0.5 * (lying + z[0])).mean())
-        out["lying_height"] = lying
-        out["path"] = float(step[good].sum())
+    for key, name in (
+        ("upside_down", "upside_down_fraction"),
+        ("off_floor", "off_floor_fraction"),
+        ("path", "root_path_length"),
+    ):
+        if agent.get(name) is not None:
+            out[key] = agent[name]
     return out
-
-
-def lying_height(run_dir: Path, sig: dict, root: str) -> float:
-    """The root's height, m, after the body falls from its logged start with its
-    actuators off for 3 s of simulated time."""
-    import mujoco
-
-    model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
-    model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
-    data = mujoco.MjData(model)
-    data.qpos[:] = [sig[f"qpos{k}"][0] for k in range(model.nq)]
-    mujoco.mj_step(model, data, nstep=max(1, round(3.0 / model.opt.timestep)))
-    return float(data.xpos[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)][2])
 
 
 def picture(run_dir: Path, target: Path) -> None:
@@ -188,7 +138,7 @@ def picture(run_dir: Path, target: Path) -> None:
 
 
 def fmt(values: list[float], pct: bool = True) -> str:
-    v = [x for x in values if x == x]
+    v = [x for x in values if x is not None and x == x]
     if not v:
         return "-"
     if pct:

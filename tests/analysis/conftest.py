@@ -240,6 +240,7 @@ def model_agent(*, root_moves: bool = True, lying: float | None = None) -> dict:
     ch |= {"free_root": root_moves, "root_moves": root_moves, "joints": joints}
     if lying is not None:
         ch["root_lying_height"] = lying
+        ch["root_start_height"] = 0.3  # its logged height before the dip
     return {
         **agent_meta("body0", "model", 2, ["root_x", "root_y", "root_z", "root_up"]),
         "channel_names": ["hip", "knee"],

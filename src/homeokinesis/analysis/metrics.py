@@ -731,8 +731,10 @@ def model_metrics(
     - posture, only for a root that can move (a fixed-base robot has none, null):
       ``root_height``: mean, min and max of the root body's height (``root_z``), m;
       ``upside_down_fraction``: share of rows in which the root body's z axis points
-      down (``root_up`` < 0); ``off_floor_fraction``: share of rows with the root above
-      its lying height (meta.json ``root_lying_height``; null where not recorded).
+      down (``root_up`` < 0); ``off_floor_fraction``: share of rows with the root higher
+      than halfway between its lying height and its start height (meta.json
+      ``root_lying_height``: where the root comes to rest when the body falls from its
+      start with its actuators off; ``root_start_height``; null where not recorded).
     - ``joint_range_visited``: per actuated joint with a range, the share of its range
       visited (:func:`range_visited`, RANGE_BINS bins), from the logged ``qpos``;
       ``joint_range_visited_mean`` and ``_min`` over those joints.
@@ -776,8 +778,12 @@ def model_metrics(
         }
         up = sig[f"{p}/root_up"]
         res["upside_down_fraction"] = float((up < 0).mean())
-        lying = ch.get("root_lying_height")
-        res["off_floor_fraction"] = None if lying is None else float((rz > float(lying)).mean())
+        lying, start = ch.get("root_lying_height"), ch.get("root_start_height")
+        res["off_floor_fraction"] = (
+            None
+            if lying is None or start is None
+            else float((rz > 0.5 * (float(lying) + float(start))).mean())
+        )
     for k in ("displacement", "path_length", "area_covered", "max_distance", "height"):
         res.setdefault(f"root_{k}", None)
     res.setdefault("upside_down_fraction", None)

@@ -90,6 +90,7 @@ Root (``body.root``)
 
 from __future__ import annotations
 
+import copy
 import functools
 import hashlib
 import math
@@ -575,7 +576,7 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
         )
     sensors = tuple(_sensor_channels(m, config, path, data, motors))
     joints = []
-    for jid in _actuated_joints(m):
+    for jid in _moved_joints(m):
         lo, hi = (float(v) for v in m.jnt_range[jid])
         joints.append(
             JointInfo(
@@ -711,6 +712,36 @@ def _actuated_joints(m: mujoco.MjModel) -> list[int]:
             if int(m.jnt_type[j]) in (_HINGE, _SLIDE) and j not in out:
                 out.append(j)
     return out
+
+
+def _moved_joints(m: mujoco.MjModel) -> list[int]:
+    """Ids of the hinge and slide joints the actuators move, whatever they drive: a
+    joint's own, a fixed tendon's joints, and the joints between a spatial tendon's or a
+    site's bodies and their tree's top (the muscles' joints): :func:`_actuated_joints`
+    first, then the others in id order. What the generic metrics judge liveness on."""
+    out = _actuated_joints(m)
+    more: set[int] = set()
+    for i in range(m.nu):
+        trn, t = int(m.actuator_trntype[i]), int(m.actuator_trnid[i, 0])
+        if trn in _JOINT_TRN or t < 0:
+            continue
+        bodies = _moved_bodies(m, i)
+        if trn == int(mujoco.mjtTrn.mjTRN_TENDON):
+            for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
+                if int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT):
+                    more.add(int(m.wrap_objid[w]))
+            if all(
+                int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT)
+                for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t]))
+            ):
+                bodies = []  # a fixed tendon moves its own joints only
+        for b in bodies:
+            while b > 0:
+                for j in range(int(m.body_jntadr[b]), int(m.body_jntadr[b] + m.body_jntnum[b])):
+                    more.add(j)
+                b = int(m.body_parentid[b])
+    extra = sorted(j for j in more if j not in out and int(m.jnt_type[j]) in (_HINGE, _SLIDE))
+    return out + extra
 
 
 def _valid_names(m: mujoco.MjModel) -> str:
@@ -1369,6 +1400,26 @@ class ModelFile(Robot):
                 for j in info.joints
             ],
             "kept_options": {k: v for k, v in info.kept_options},
+            "keyframe": info.keyframe,
+            **self._heights(),
+        }
+
+    def _heights(self) -> dict[str, float | None]:
+        """The root's start height and its lying height, m: where it comes to rest when
+        the body falls from its start state with every actuator off for 3 s (on a copy
+        of the world's model). None for a root that cannot move."""
+        if self._model is None or not self.info.root_moves:
+            return {"root_start_height": None, "root_lying_height": None}
+        model = copy.copy(self._model)
+        model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ACTUATION)
+        data = mujoco.MjData(model)
+        self.start_state(data)
+        mujoco.mj_forward(model, data)
+        start = float(data.xpos[self.root_body_id][2])
+        mujoco.mj_step(model, data, nstep=max(1, round(LYING_SECONDS / model.opt.timestep)))
+        return {
+            "root_start_height": start,
+            "root_lying_height": float(data.xpos[self.root_body_id][2]),
         }
 
 
@@ -1449,6 +1500,8 @@ def _model_controller() -> Any:
 #: applied by :func:`model_scenario` before any --set. Empty: the three Gymnasium models
 #: measured all come alive with the defaults.
 MODEL_DEFAULTS: dict[str, tuple[str, dict[str, Any]]] = {}
+#: how long a body falls with its actuators off to find its lying height, s
+LYING_SECONDS = 3.0
 #: the control interval a model file's run asks for, s (rounded to the file's steps)
 CONTROL_INTERVAL = 0.01
 
