@@ -1,8 +1,8 @@
 """Real robots with every rule at its defaults: does each run, stay physical, come alive?
 
 Runs every model of ``../shared/models`` (Menagerie's go2, h1, panda, shadow hand, x2;
-myo_sim's elbow, hand and legs) and dm_control's suite quadruped, walker, humanoid and
-cheetah with each rule at its defaults, ``--steps`` control steps, for each seed, one
+myo_sim's elbow, hand and legs), dm_control's suite quadruped, walker, humanoid and
+cheetah, and gymnasium's ant, half_cheetah, swimmer and hopper model files with each rule at its defaults, ``--steps`` control steps, for each seed, one
 after the other (``homeokinesis run FILE --quiet``), then reads each run directory from
 disk and writes the table of docs/real-robots.md and one picture per model (its last
 logged pose, rendered off-screen) into ``--pictures``.
@@ -46,11 +46,21 @@ MODELS = {
     "walker (dm_control suite)": "dm:walker",
     "humanoid (dm_control suite)": "dm:humanoid",
     "cheetah (dm_control suite)": "dm:cheetah",
+    "ant (gymnasium's assets)": "gym:ant",
+    "half_cheetah (gymnasium's assets)": "gym:half_cheetah",
+    "swimmer (gymnasium's assets)": "gym:swimmer",
+    "hopper (gymnasium's assets)": "gym:hopper",
 }
 RULES = ("homeokinetic", "sox", "dep")
 
 
 def model_file(where: str) -> Path:
+    if where.startswith("gym:"):
+        spec = importlib.util.find_spec("gymnasium")
+        if spec is None or not spec.submodule_search_locations:
+            raise SystemExit("gymnasium is not installed (pip install -e '.[dev]')")
+        folder = Path(spec.submodule_search_locations[0]) / "envs" / "mujoco" / "assets"
+        return folder / f"{where[4:]}.xml"
     if where.startswith("dm:"):
         spec = importlib.util.find_spec("dm_control")
         if spec is None or not spec.submodule_search_locations:
