@@ -1034,6 +1034,28 @@ def _sensor_channels(
     return out
 
 
+def _why(config: ModelConfig, info: ModelInfo, rule: str) -> list[str]:
+    """Why the wiring is as it is, for ``list --model``: the choices made by kind and
+    those the rule brings (:data:`ROBOT`'s ``rule_defaults``)."""
+    out = []
+    kinds = sorted({mo.kind for mo in info.motors})
+    out.append(
+        "why: motors by their kind (" + ", ".join(kinds) + "): position targets about the "
+        "start pose, torque scaled to the body (or a servo over it), muscle activations, "
+        "thrust about hover (robots/actuators.py)"
+    )
+    if config.sensors == "auto":
+        out.append(
+            "why: sensors 'auto': a position actuator's or a muscle's by position, a torque "
+            "motor's (servoed or not) or a thruster's by rate"
+        )
+    own = ROBOT.rule_defaults.get(rule, {})
+    if own:
+        said = ", ".join(f"{k} = {v!r}" for k, v in own.items())
+        out.append(f"why: rule {rule} brings {said} (see robots/model_file.py ROBOT)")
+    return out
+
+
 def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
     """Lines saying what a run of ``config`` wires and keeps (``homeokinesis list --model``);
     with the run config ``run``, the physics and control interval in force too."""
@@ -1088,6 +1110,7 @@ def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
             f"{w.gravity:g} m/s^2; control every {run.substeps} physics steps "
             f"({run.substeps * w.timestep:g} s); rule {run.controller.rule}"
         )
+        lines += _why(config, info, run.controller.rule)
     if info.kept_options:
         kept = ", ".join(f"{k}={v}" for k, v in info.kept_options)
         lines.append(f"kept from the file's options: {kept}")
