@@ -34,6 +34,8 @@ from homeokinesis.wiring import NoiseConfig, WiringConfig
 ControllerConfig = typing.Union[tuple(r.config for r in RULES.values())]  # noqa: UP007
 # The settings of any registered body; the `robot` field says which (a tagged union).
 BodyConfig = typing.Union[tuple(r.config for r in robots().values())]  # noqa: UP007
+#: What a run does when the simulator resets its own state (RunConfig.on_physics_reset).
+PHYSICS_RESET_ACTIONS = ("stop", "continue")
 EVENT_KINDS = ("move_body", "set_param", "add_obstacle", "remove_obstacle", "move_obstacle")
 
 
@@ -116,6 +118,14 @@ class RunConfig:
         ge=1,
     )
     learn: bool = param(True, "learn (False: the controllers act with frozen parameters)")
+    on_physics_reset: str = param(
+        "stop",
+        "when the simulator resets its state itself (MuJoCo does when the physics go "
+        "unstable): 'stop' the run there, saved up to that step, or 'continue' (each reset "
+        "is counted in the mujoco_resets column and physics_events.jsonl, and the "
+        "behaviour metrics leave its step out)",
+        choices=PHYSICS_RESET_ACTIONS,
+    )
     world: WorldConfig = param(default_factory=WorldConfig, help="physics and scenery")
     body: BodyConfig = param(
         default_factory=lambda: robot_entry("snake").config(),
@@ -380,6 +390,7 @@ def build_config(
 
 __all__ = [
     "EVENT_KINDS",
+    "PHYSICS_RESET_ACTIONS",
     "SCENARIOS",
     "BodyConfig",
     "ControllerConfig",

@@ -20,7 +20,7 @@ import pyarrow.parquet as pq
 
 from homeokinesis.experiment.storage import WriteError, remove_quietly
 
-INT_COLUMNS_PREFIXES = ("step", "contacts/")
+INT_COLUMNS_PREFIXES = ("step", "contacts/", "mujoco_resets")
 
 
 def _column(values: np.ndarray) -> pa.Array:

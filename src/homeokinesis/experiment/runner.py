@@ -54,6 +54,21 @@ CHECKPOINT_FORMAT = 2
 KEEP_CHECKPOINTS = 3
 #: The log buffers may take at most this share of the memory available at start-up.
 LOG_MEMORY_SHARE = 0.5
+#: The signals column counting the simulator's own resets so far (int64, cumulative).
+RESETS_COLUMN = "mujoco_resets"
+#: One line per reset of the simulator (JSON), in the run directory.
+PHYSICS_EVENTS = "physics_events.jsonl"
+#: What MuJoCo found bad when it reset, by warning (for messages).
+_BAD_WHAT = {
+    "mjWARN_BADQPOS": "position",
+    "mjWARN_BADQVEL": "velocity",
+    "mjWARN_BADQACC": "acceleration",
+}
+
+
+class PhysicsReset(HomeokinesisError):
+    """The simulator reset its own state (the physics went unstable) and the run's
+    ``on_physics_reset`` is ``stop``; the message says what happened, where and why."""
 
 
 @dataclasses.dataclass
@@ -120,6 +135,8 @@ class Simulation:
         self.events_at: dict[int, list[Event]] = {}
         for e in cfg.events:
             self.events_at.setdefault(e.step, []).append(e)
+        # the simulator's resets not yet written to PHYSICS_EVENTS (see _physics_reset)
+        self.physics_events: list[dict[str, Any]] = []
 
     @property
     def model(self) -> mujoco.MjModel:
@@ -136,7 +153,7 @@ class Simulation:
 
     # ---- logging layout --------------------------------------------------------------
     def _build_logs(self, robots: list[Body], controllers: dict[str, Controller]) -> None:
-        cols = ["step", "time"]
+        cols = ["step", "time", RESETS_COLUMN]
         pcols = ["step"]
         self._slots: dict[str, dict[str, slice]] = {}
         for r in robots:
@@ -245,9 +262,16 @@ class Simulation:
         the signal. A second one while that is saved is obeyed once it is saved
         (:class:`Interrupted` is raised then).
 
+        The world's resets of its own state (unstable physics) are counted in the
+        ``mujoco_resets`` column and recorded in ``physics_events.jsonl``; with
+        ``on_physics_reset = "stop"`` the first ends the run.
+
         Raises:
             WriteError: a file could not be written (disk full): the message says what
                 is saved up to which step and how to continue.
+            PhysicsReset: the simulator reset its state and ``on_physics_reset`` is
+                ``stop``: the logs up to the step of the reset are written (the message
+                says what happened, what is saved and how to go on).
         """
         cfg = self.cfg
         world = self.world
@@ -283,6 +307,7 @@ class Simulation:
         advance = world.stepper()
         log_world = world.logger(row[1:2], [a.obs for a in agents], row[self._world_slice])
         stats = [(a.stats, a.ctrl_stats) for a in agents]
+        row[2] = world.physics_resets  # changes only when the world resets (below)
         step = self.step
         ended = True  # the lock is released once the run ends (final, stopped or failed)
         try:
@@ -305,9 +330,12 @@ class Simulation:
                     for a in agents:
                         for cols, values in a.ctrl_params:
                             prow[cols] = values
-                advance()
+                reset = advance()
                 step += 1
                 self.step = step
+                if reset:  # rare: the count in the log rows changes only here
+                    self._physics_reset(step - 1)
+                    row[2] = world.physics_resets
                 if step % chunk == 0 and sig is not None:
                     self._chunk_boundary()
                 if step % 1000 == 0:
@@ -351,6 +379,7 @@ class Simulation:
         background once the chunk is on disk (the loop does not wait for the disk)."""
         self._join_commit()  # the previous one is long done; raises its error, if any
         self.flush()
+        self._write_physics_events()
         self._checkpoint(wait=False)
 
     def _save_at_end(self) -> None:
@@ -358,6 +387,7 @@ class Simulation:
             self.flush()
             self._checkpoint(wait=True)
         self.wait_for_logs()
+        self._write_physics_events()
         self._record_warnings()
 
     def _stop_after_error(self, exc: BaseException) -> None:
@@ -377,6 +407,9 @@ class Simulation:
         try:
             self.flush()
             self.wait_for_logs()
+            self._write_physics_events()
+            if isinstance(exc, PhysicsReset):
+                self._record_warnings(quiet=True)
         except OSError as write_exc:
             self._abandon_writes()
             exc.add_note(f"writing its logs failed too: {write_exc}")
@@ -420,6 +453,17 @@ class Simulation:
                 f"The run stopped at step {self.step}. {saved} {fix}, then "
                 f"`homeokinesis resume {where}` {go_on}, bit for bit as if never stopped."
             )
+        if isinstance(exc, PhysicsReset):
+            dt = self.cfg.world.timestep
+            return (
+                f"The run stopped at step {self.step}. {saved} To run on through resets "
+                "(each counted, its step left out of the metrics): "
+                f'on_physics_reset = "continue" in {where}/config.toml, then '
+                f"`homeokinesis resume {where}` ({go_on}), or a new run with `--set "
+                "on_physics_reset=continue`; a smaller physics step may avoid them: "
+                f"`--set world.timestep={dt / 4:g}`. `homeokinesis plot {where}` analyses "
+                "what is there."
+            )
         return (
             f"The run stopped at step {self.step}. {saved} `homeokinesis plot {where}` "
             f"analyses what is there; `homeokinesis resume {where}` {go_on} (and meets the "
@@ -460,11 +504,74 @@ class Simulation:
         """The world's warning counters that are not zero, by name (e.g. mjWARN_BADQACC)."""
         return self.world.warnings()
 
-    def _record_warnings(self) -> None:
+    def _record_warnings(self, *, quiet: bool = False) -> None:
         warnings = self.mujoco_warnings()
         write_atomic(self.run_dir / "mujoco_warnings.json", json.dumps(warnings, indent=2))
+        if quiet:
+            return
         if warnings:
             print(f"warning: the simulator reported {warnings} in this run", file=sys.stderr)
+        resets = self.world.physics_resets
+        if resets:
+            print(
+                f"warning: MuJoCo reset the simulation {resets} time(s) in this run "
+                f"(unstable physics; {self.run_dir / PHYSICS_EVENTS}): the metrics leave "
+                "those steps out",
+                file=sys.stderr,
+            )
+
+    # ---- the simulator's own resets --------------------------------------------------
+    def _physics_reset(self, step: int) -> None:
+        """The world reset its own state during control step ``step`` (between the rows
+        of steps ``step`` and ``step + 1``): record it; with ``on_physics_reset = "stop"``
+        end the run.
+
+        Raises:
+            PhysicsReset: ``on_physics_reset`` is ``stop`` (one line: what, when, where,
+                the likely cause).
+        """
+        world, cfg = self.world, self.cfg
+        facts = dict(world.last_reset or {})
+        event = {
+            "step": step,
+            "kind": "mujoco_reset",
+            "resets": world.physics_resets,
+            "action": cfg.on_physics_reset,
+            **facts,
+        }
+        self.physics_events.append(event)
+        if cfg.on_physics_reset == "stop":
+            raise PhysicsReset(reset_message(event, cfg.world.timestep))
+
+    def _write_physics_events(self) -> None:
+        """Append the resets recorded since the last call to ``physics_events.jsonl``."""
+        if self.run_dir is None or not self.physics_events:
+            return
+        lines = "".join(json.dumps(e) + "\n" for e in self.physics_events)
+        path = self.run_dir / PHYSICS_EVENTS
+        try:
+            with open(path, "a") as fh:
+                fh.write(lines)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            raise WriteError(path, exc) from None
+        self.physics_events = []
+
+    def _trim_physics_events(self, step: int) -> list[dict[str, Any]]:
+        """The resets recorded in ``physics_events.jsonl`` before control step ``step``."""
+        path = self.run_dir / PHYSICS_EVENTS if self.run_dir is not None else None
+        if path is None or not path.exists():
+            return []
+        kept = []
+        for line in path.read_text().splitlines():
+            try:
+                e = json.loads(line)
+            except ValueError:
+                continue  # the tail of an append cut short (the process was killed)
+            if isinstance(e, dict) and isinstance(e.get("step"), int) and e["step"] < step:
+                kept.append(e)
+        return kept
 
     def tap(self) -> None:
         """Hand the log rows written since the last tap to every listener.
@@ -641,6 +748,9 @@ class Simulation:
         entries (before continuing from a checkpoint at ``step``)."""
         if self.signals is None:
             return
+        kept = self._trim_physics_events(step)  # the resets from here on happen again
+        if kept or (self.run_dir / PHYSICS_EVENTS).exists():
+            write_atomic(self.run_dir / PHYSICS_EVENTS, "".join(json.dumps(e) + "\n" for e in kept))
         self.manifest.remove(
             lambda rel, e: not ("stream" in e and e.get("logged", e["steps"])[0] >= step)
         )
@@ -731,9 +841,11 @@ def config_differences(cfg: RunConfig, state: dict[str, Any]) -> list[tuple[str,
     """(dotted key, value in ``cfg``, value stored) for each setting that differs from the
     configuration stored with a checkpoint; [] if none is stored (format 1).
 
-    Two things may differ: ``steps`` (a resume may extend a run), and ``set_param``
-    events at or after the checkpoint's step, which have not happened yet (``homeokinesis
-    set`` adds them while a run goes on). Everything else determined the run so far.
+    Three things may differ: ``steps`` (a resume may extend a run), ``on_physics_reset``
+    (what to do at the simulator's next reset: a run stopped at one goes on through it),
+    and ``set_param`` events at or after the checkpoint's step, which have not happened
+    yet (``homeokinesis set`` adds them while a run goes on). Everything else determined
+    the run so far.
     """
     stored = state.get("config")
     if stored is None:
@@ -750,13 +862,33 @@ def config_differences(cfg: RunConfig, state: dict[str, Any]) -> list[tuple[str,
 
     ours = comparable(config_mapping(cfg))
     theirs = comparable(stored)
-    keys = [k for k in dict.fromkeys([*ours, *theirs]) if k != "steps"]
+    free = ("steps", "on_physics_reset")
+    keys = [k for k in dict.fromkeys([*ours, *theirs]) if k not in free]
     missing = object()
     return [
         (k, ours.get(k, missing), theirs.get(k, missing))
         for k in keys
         if json.dumps(ours.get(k)) != json.dumps(theirs.get(k)) or (k in ours) != (k in theirs)
     ]
+
+
+def reset_message(event: dict[str, Any], timestep: float) -> str:
+    """One line on a reset of the simulator: when, what MuJoCo found bad and where, and
+    the likely cause (``timestep``: the run's physics step, s)."""
+    warnings = event.get("warnings") or {}
+    bad = [name for name in _BAD_WHAT if warnings.get(name)]
+    if bad:
+        what = f"{bad[0]} (NaN, Inf or a huge {_BAD_WHAT[bad[0]]}"
+        what += f" at {event['where']})" if event.get("where") else ")"
+    else:
+        what = "no warning says why"
+    t = event.get("time_before")
+    when = f" (t = {t:.4f} s)" if isinstance(t, float) else ""
+    return (
+        f"MuJoCo reset the simulation during control step {event['step']}{when}: {what}. "
+        f"The physics went unstable: most likely world.timestep = {timestep:g} s is too "
+        "large for this model (its stiffness, contacts or actuator gains)."
+    )
 
 
 def describe_differences(differ: list[tuple[str, Any, Any]], limit: int = 6) -> str:

@@ -76,6 +76,14 @@ class World(ABC):
 
     bodies: list[Body]
     columns: list[str]
+    #: How many times the simulator reset its own state so far (MuJoCo does when the
+    #: physics go unstable: NaN, Inf or huge accelerations), counted by :meth:`stepper`
+    #: and kept by :meth:`save` / :meth:`load`; a world that cannot reset stays at 0.
+    physics_resets: int = 0
+    #: What the last of them looked like (:meth:`stepper` sets it): ``time_before``,
+    #: ``time_after`` (s), ``warnings`` (the simulator's warning counters right after it,
+    #: by name) and ``where`` (e.g. the joint of the bad acceleration), or None.
+    last_reset: dict[str, Any] | None = None
 
     @abstractmethod
     def io(self, index: int, *, fuse: bool) -> AgentIO:
@@ -84,8 +92,10 @@ class World(ABC):
         ``(src, divisor, dst, gain)``: x = src / divisor, dst = y * gain."""
 
     @abstractmethod
-    def stepper(self) -> Callable[[], None]:
-        """A call that advances the world by one control step."""
+    def stepper(self) -> Callable[[], bool | None]:
+        """A call that advances the world by one control step; it returns True when the
+        simulator reset its own state during that step (then :attr:`physics_resets` has
+        counted it and :attr:`last_reset` describes it), else False or None."""
 
     @abstractmethod
     def logger(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,18 @@ from homeokinesis.robots.world import Obstacle, build_world, model_xml
 from homeokinesis.worlds.base import AgentIO, World
 
 OBSTACLE_EVENTS = ("add_obstacle", "move_obstacle", "remove_obstacle")
+#: The warnings with which MuJoCo resets the state (mj_checkPos, mj_checkVel,
+#: mj_checkAcc: a NaN, Inf or huge value), and what their ``lastinfo`` indexes.
+BAD_STATE = {
+    "mjWARN_BADQPOS": "qpos",
+    "mjWARN_BADQVEL": "dof",
+    "mjWARN_BADQACC": "dof",
+}
+_BAD = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE]
+_BAD_SLICE = slice(min(_BAD), max(_BAD) + 1)
+assert _BAD == list(range(_BAD_SLICE.start, _BAD_SLICE.stop)), "MuJoCo's warnings were renumbered"
+#: The world's own counters in a checkpoint (resets, warnings carried over them).
+PHYSICS_FILE = "physics.json"
 
 
 def make_robot(cfg: Any, index: int) -> Robot:
@@ -95,6 +108,12 @@ class MujocoWorld(World):
             f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs
         ]
         self.columns = [*self.contact_columns, *(f"qpos{k}" for k in range(self.model.nq))]
+        self.physics_resets = 0
+        self.last_reset = None
+        # MuJoCo's reset (mj_resetData) clears its warning counters: what they held is
+        # carried here, as far as it is seen (the counters right after each reset)
+        self._carried = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
+        self._since_reset = np.zeros_like(self._carried)
 
     def reset(self) -> None:
         """Back to the start state in place (the same ``MjData``, so the callables stay
@@ -114,8 +133,67 @@ class MujocoWorld(World):
             linear,
         )
 
-    def stepper(self) -> Callable[[], None]:
-        return functools.partial(mujoco.mj_step, self.model, self.data, nstep=self.cfg.substeps)
+    def stepper(self) -> Callable[[], bool | None]:
+        model, data, nstep = self.model, self.data, self.cfg.substeps
+        step = mujoco.mj_step
+        if model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
+            # the model asks MuJoCo never to reset (a bad state then stays, NaN sensors
+            # end the run): nothing to watch
+            return functools.partial(step, model, data, nstep=nstep)
+        # MuJoCo resets a bad state (mj_resetData: time 0, warnings cleared), then counts
+        # the warning and goes on. Without a reset a control step ends at t0 + nstep dt;
+        # after one in its k-th physics step at (nstep - k + 1) dt, which is less by at
+        # least a whole physics step unless t0 = 0 and k = 1: then the bad-state warning
+        # (cleared at every reset, so set only by this one) tells.
+        short = (nstep - 0.5) * model.opt.timestep
+        bad = data.warning.number[_BAD_SLICE]  # a live view (int32)
+        note = self._note_reset
+
+        def advance() -> bool:
+            t0 = data.time
+            step(model, data, nstep)
+            if data.time < t0 + short or (t0 == 0.0 and bad.any()):
+                note(t0)
+                return True
+            return False
+
+        return advance
+
+    def _note_reset(self, time_before: float) -> None:
+        """Count a reset MuJoCo made during the control step that began at ``time_before``
+        (s) and describe it in :attr:`last_reset`."""
+        data = self.data
+        number = data.warning.number
+        self.physics_resets += 1
+        # the counters seen after the previous reset were cleared by this one
+        self._carried += self._since_reset
+        self._since_reset[:] = number
+        warnings = {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(number) if n}
+        where = None
+        for name, index in BAD_STATE.items():
+            w = int(getattr(mujoco.mjtWarning, name))
+            if number[w]:
+                where = self._where(index, int(data.warning.lastinfo[w]))
+                break
+        self.last_reset = {
+            "time_before": float(time_before),
+            "time_after": float(data.time),
+            "warnings": warnings,
+            "where": where,
+        }
+
+    def _where(self, index: str, i: int) -> str:
+        """'DOF 7, joint snake0/j3': a ``qpos`` or ``dof`` index with its joint's name."""
+        model = self.model
+        if index == "dof":
+            joint = int(model.dof_jntid[i]) if 0 <= i < model.nv else -1
+            label = f"DOF {i}"
+        else:
+            below = np.flatnonzero(model.jnt_qposadr <= i)
+            joint = int(below[-1]) if len(below) and 0 <= i < model.nq else -1
+            label = f"qpos {i}"
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint) if joint >= 0 else None
+        return f"{label}, joint {name}" if name else label
 
     def logger(
         self, time: np.ndarray, observables: list[np.ndarray], world: np.ndarray
@@ -210,21 +288,34 @@ class MujocoWorld(World):
     # ---- checkpoints -------------------------------------------------------------------
     def save(self, folder: Path) -> None:
         dump_pickle(self.data, Path(folder) / "mjdata.pkl")
+        facts = {
+            "physics_resets": self.physics_resets,
+            "last_reset": self.last_reset,
+            "carried": self._carried.tolist(),
+            "since_reset": self._since_reset.tolist(),
+        }
+        (Path(folder) / PHYSICS_FILE).write_text(json.dumps(facts))
 
     def load(self, folder: Path, step: int) -> None:
         self.data = load_pickle(Path(folder) / "mjdata.pkl")
+        path = Path(folder) / PHYSICS_FILE
+        # a checkpoint written before resets were counted has none: none were seen
+        facts = json.loads(path.read_text()) if path.exists() else {}
+        self.physics_resets = int(facts.get("physics_resets", 0))
+        self.last_reset = facts.get("last_reset")
+        self._carried[:] = facts.get("carried", 0)
+        self._since_reset[:] = facts.get("since_reset", 0)
         for e in self.cfg.events:  # the model's changes are not in the data: replay them
             if e.step < step and e.kind in OBSTACLE_EVENTS:
                 self.apply_model_event(e)
 
     # ---- facts -------------------------------------------------------------------------
     def warnings(self) -> dict[str, int]:
-        out = {}
-        for i in range(len(self.data.warning)):
-            number = int(self.data.warning[i].number)
-            if number:
-                out[mujoco.mjtWarning(i).name] = number
-        return out
+        """MuJoCo's warning counters over the run: since a reset clears them, the counts
+        seen after each earlier reset are added (a lower bound: what came between a reset
+        and the next one beyond that is lost with it)."""
+        total = self._carried + self.data.warning.number
+        return {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(total) if n}
 
     def description(self) -> str:
         return model_xml(self.spec)
