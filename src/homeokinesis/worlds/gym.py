@@ -120,8 +120,13 @@ class GymWorld(World):
         self._time = 0.0
         self._dt = self.info.dt
         self.columns = []
+        self.watch = None  # MuJoCo's own resets of a MuJoCo env's physics
         if self._mujoco:
+            from homeokinesis.worlds.mujoco import ResetWatch
+
             self.columns = [f"qpos{k}" for k in range(env.unwrapped.model.nq)]
+            if ResetWatch.possible(env.unwrapped.model):
+                self.watch = ResetWatch()
 
     def _mujoco_channels(self, choice: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A model file's wiring on the env's own model: for each sensor channel the
@@ -228,11 +233,23 @@ class GymWorld(World):
 
         return read, write, None
 
-    def stepper(self) -> Callable[[], None]:
+    def stepper(self) -> Callable[[], bool | None]:
         env, shaped, dtype = self.env, self._action_shaped, self._act_dtype
+        watch = self.watch
+        if watch is not None:  # a MuJoCo env: its physics may reset itself (ResetWatch)
+            model, data = env.unwrapped.model, env.unwrapped.data
+            nstep = max(1, round(self._dt / model.opt.timestep))  # the env's frame skip
+            short, bad = watch.bounds(model, data, nstep)
 
-        def advance() -> None:
+        def advance() -> bool:
+            if watch is not None:
+                t0 = data.time
             obs, reward, terminated, truncated, _ = env.step(shaped.astype(dtype, copy=False))
+            # before an episode's end resets the env: that reset is the env's, not MuJoCo's
+            reset = False
+            if watch is not None and (data.time < t0 + short or (t0 == 0.0 and bad.any())):
+                watch.note(model, data, t0)
+                reset = True
             self._reward = float(reward)
             self._time += self._dt
             if terminated or truncated:
@@ -242,8 +259,17 @@ class GymWorld(World):
             else:
                 self._first = 0.0
             self._store(obs)
+            return reset
 
         return advance
+
+    @property
+    def physics_resets(self) -> int:
+        return self.watch.resets if self.watch is not None else 0
+
+    @property
+    def last_reset(self) -> dict[str, Any] | None:
+        return self.watch.last if self.watch is not None else None
 
     def logger(
         self, time: np.ndarray, observables: list[np.ndarray], world: np.ndarray
@@ -272,6 +298,7 @@ class GymWorld(World):
             "first": self._first,
             "episode": self._episode,
             "time": self._time,
+            "physics": self.watch.state() if self.watch is not None else None,
             "elapsed": [getattr(w, "_elapsed_steps", None) for w in _episode_limits(self.env)],
         }
 
@@ -327,11 +354,15 @@ class GymWorld(World):
         self._obs[:] = state["obs"]
         self._reward, self._first = state["reward"], state["first"]
         self._episode, self._time = state["episode"], state["time"]
+        if self.watch is not None:  # a checkpoint from before resets were counted: none
+            self.watch.set_state(state.get("physics") or {})
 
     # ---- facts -------------------------------------------------------------------------
     def warnings(self) -> dict[str, int]:
         if not self._mujoco:
             return {}
+        if self.watch is not None:
+            return self.watch.warnings(self.env.unwrapped.data)
         import mujoco
 
         data = self.env.unwrapped.data

@@ -65,6 +65,104 @@ def _event_obstacles(cfg: Any) -> list[Obstacle]:
     return out
 
 
+class ResetWatch:
+    """MuJoCo's own resets of a simulation's state: detected, counted, described.
+
+    MuJoCo checks ``qpos``, ``qvel`` and ``qacc`` in every physics step; finding a NaN, an
+    Inf or a huge value it resets the state (``mj_resetData``: time 0, every warning
+    counter cleared), sets that warning's counter to 1 and goes on, unless the model
+    disables it (``mjDSBL_AUTORESET``). Without a reset a control step of ``nstep``
+    physics steps ends at ``t0 + nstep dt``; after one in its k-th physics step at
+    ``(nstep - k + 1) dt``, less by at least a whole physics step, unless ``t0 = 0`` and
+    ``k = 1``: then the bad-state warning (cleared at every reset, so set only by this
+    one) tells. A world's stepper compares the two (:meth:`bounds`) and calls
+    :meth:`note` on a reset: two float reads per control step otherwise.
+
+    Attributes:
+        resets: resets seen so far.
+        last: the last one (:attr:`World.last_reset`), or None.
+    """
+
+    def __init__(self) -> None:
+        self.resets = 0
+        self.last: dict[str, Any] | None = None
+        # a reset clears the warning counters: what they held is carried here, as far
+        # as it is seen (the counters right after each reset)
+        self._carried = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
+        self._since_reset = np.zeros_like(self._carried)
+
+    @staticmethod
+    def possible(model: mujoco.MjModel) -> bool:
+        """Whether MuJoCo may reset this model's state (it does unless the model disables
+        it; a bad state then stays, and NaN sensors end the run)."""
+        return not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
+
+    @staticmethod
+    def bounds(model: mujoco.MjModel, data: mujoco.MjData, nstep: int) -> tuple[float, np.ndarray]:
+        """(``short``, ``bad``): a control step of ``nstep`` physics steps that began at
+        ``t0`` reset the state if ``data.time < t0 + short``, or if ``t0 == 0`` and
+        ``bad.any()`` (a live view of the bad-state warnings' counters)."""
+        return (nstep - 0.5) * model.opt.timestep, data.warning.number[_BAD_SLICE]
+
+    def note(self, model: mujoco.MjModel, data: mujoco.MjData, time_before: float) -> None:
+        """Count a reset during the control step that began at ``time_before`` (s) and
+        describe it in :attr:`last`."""
+        number = data.warning.number
+        self.resets += 1
+        # the counters seen after the previous reset were cleared by this one
+        self._carried += self._since_reset
+        self._since_reset[:] = number
+        where = None
+        for name, index in BAD_STATE.items():
+            w = int(getattr(mujoco.mjtWarning, name))
+            if number[w]:
+                where = _where(model, index, int(data.warning.lastinfo[w]))
+                break
+        self.last = {
+            "time_before": float(time_before),
+            "time_after": float(data.time),
+            "warnings": {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(number) if n},
+            "where": where,
+        }
+
+    def warnings(self, data: mujoco.MjData) -> dict[str, int]:
+        """MuJoCo's warning counters over the run, by name, those not zero: the counts
+        seen after each earlier reset are added to ``data``'s (a lower bound: what came
+        between a reset and the next one beyond that was cleared with it)."""
+        total = self._carried + data.warning.number
+        return {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(total) if n}
+
+    def state(self) -> dict[str, Any]:
+        """The counters as JSON data, for a checkpoint."""
+        return {
+            "physics_resets": self.resets,
+            "last_reset": self.last,
+            "carried": self._carried.tolist(),
+            "since_reset": self._since_reset.tolist(),
+        }
+
+    def set_state(self, facts: dict[str, Any]) -> None:
+        """Restore :meth:`state` (``{}``: a checkpoint written before resets were
+        counted, none seen)."""
+        self.resets = int(facts.get("physics_resets", 0))
+        self.last = facts.get("last_reset")
+        self._carried[:] = facts.get("carried", 0)
+        self._since_reset[:] = facts.get("since_reset", 0)
+
+
+def _where(model: mujoco.MjModel, index: str, i: int) -> str:
+    """'DOF 7, joint snake0/j3': a ``qpos`` or ``dof`` index with its joint's name."""
+    if index == "dof":
+        joint = int(model.dof_jntid[i]) if 0 <= i < model.nv else -1
+        label = f"DOF {i}"
+    else:
+        below = np.flatnonzero(model.jnt_qposadr <= i)
+        joint = int(below[-1]) if len(below) and 0 <= i < model.nq else -1
+        label = f"qpos {i}"
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint) if joint >= 0 else None
+    return f"{label}, joint {name}" if name else label
+
+
 class MujocoWorld(World):
     """The agents' robots in one MuJoCo world, as the run config ``cfg`` says.
 
@@ -108,12 +206,7 @@ class MujocoWorld(World):
             f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs
         ]
         self.columns = [*self.contact_columns, *(f"qpos{k}" for k in range(self.model.nq))]
-        self.physics_resets = 0
-        self.last_reset = None
-        # MuJoCo's reset (mj_resetData) clears its warning counters: what they held is
-        # carried here, as far as it is seen (the counters right after each reset)
-        self._carried = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
-        self._since_reset = np.zeros_like(self._carried)
+        self.watch = ResetWatch()
 
     def reset(self) -> None:
         """Back to the start state in place (the same ``MjData``, so the callables stay
@@ -136,64 +229,28 @@ class MujocoWorld(World):
     def stepper(self) -> Callable[[], bool | None]:
         model, data, nstep = self.model, self.data, self.cfg.substeps
         step = mujoco.mj_step
-        if model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET:
-            # the model asks MuJoCo never to reset (a bad state then stays, NaN sensors
-            # end the run): nothing to watch
+        watch = self.watch
+        if not watch.possible(model):
             return functools.partial(step, model, data, nstep=nstep)
-        # MuJoCo resets a bad state (mj_resetData: time 0, warnings cleared), then counts
-        # the warning and goes on. Without a reset a control step ends at t0 + nstep dt;
-        # after one in its k-th physics step at (nstep - k + 1) dt, which is less by at
-        # least a whole physics step unless t0 = 0 and k = 1: then the bad-state warning
-        # (cleared at every reset, so set only by this one) tells.
-        short = (nstep - 0.5) * model.opt.timestep
-        bad = data.warning.number[_BAD_SLICE]  # a live view (int32)
-        note = self._note_reset
+        short, bad = watch.bounds(model, data, nstep)
 
         def advance() -> bool:
             t0 = data.time
             step(model, data, nstep)
             if data.time < t0 + short or (t0 == 0.0 and bad.any()):
-                note(t0)
+                watch.note(model, data, t0)
                 return True
             return False
 
         return advance
 
-    def _note_reset(self, time_before: float) -> None:
-        """Count a reset MuJoCo made during the control step that began at ``time_before``
-        (s) and describe it in :attr:`last_reset`."""
-        data = self.data
-        number = data.warning.number
-        self.physics_resets += 1
-        # the counters seen after the previous reset were cleared by this one
-        self._carried += self._since_reset
-        self._since_reset[:] = number
-        warnings = {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(number) if n}
-        where = None
-        for name, index in BAD_STATE.items():
-            w = int(getattr(mujoco.mjtWarning, name))
-            if number[w]:
-                where = self._where(index, int(data.warning.lastinfo[w]))
-                break
-        self.last_reset = {
-            "time_before": float(time_before),
-            "time_after": float(data.time),
-            "warnings": warnings,
-            "where": where,
-        }
+    @property
+    def physics_resets(self) -> int:
+        return self.watch.resets
 
-    def _where(self, index: str, i: int) -> str:
-        """'DOF 7, joint snake0/j3': a ``qpos`` or ``dof`` index with its joint's name."""
-        model = self.model
-        if index == "dof":
-            joint = int(model.dof_jntid[i]) if 0 <= i < model.nv else -1
-            label = f"DOF {i}"
-        else:
-            below = np.flatnonzero(model.jnt_qposadr <= i)
-            joint = int(below[-1]) if len(below) and 0 <= i < model.nq else -1
-            label = f"qpos {i}"
-        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint) if joint >= 0 else None
-        return f"{label}, joint {name}" if name else label
+    @property
+    def last_reset(self) -> dict[str, Any] | None:
+        return self.watch.last
 
     def logger(
         self, time: np.ndarray, observables: list[np.ndarray], world: np.ndarray
@@ -288,34 +345,20 @@ class MujocoWorld(World):
     # ---- checkpoints -------------------------------------------------------------------
     def save(self, folder: Path) -> None:
         dump_pickle(self.data, Path(folder) / "mjdata.pkl")
-        facts = {
-            "physics_resets": self.physics_resets,
-            "last_reset": self.last_reset,
-            "carried": self._carried.tolist(),
-            "since_reset": self._since_reset.tolist(),
-        }
-        (Path(folder) / PHYSICS_FILE).write_text(json.dumps(facts))
+        (Path(folder) / PHYSICS_FILE).write_text(json.dumps(self.watch.state()))
 
     def load(self, folder: Path, step: int) -> None:
         self.data = load_pickle(Path(folder) / "mjdata.pkl")
         path = Path(folder) / PHYSICS_FILE
         # a checkpoint written before resets were counted has none: none were seen
-        facts = json.loads(path.read_text()) if path.exists() else {}
-        self.physics_resets = int(facts.get("physics_resets", 0))
-        self.last_reset = facts.get("last_reset")
-        self._carried[:] = facts.get("carried", 0)
-        self._since_reset[:] = facts.get("since_reset", 0)
+        self.watch.set_state(json.loads(path.read_text()) if path.exists() else {})
         for e in self.cfg.events:  # the model's changes are not in the data: replay them
             if e.step < step and e.kind in OBSTACLE_EVENTS:
                 self.apply_model_event(e)
 
     # ---- facts -------------------------------------------------------------------------
     def warnings(self) -> dict[str, int]:
-        """MuJoCo's warning counters over the run: since a reset clears them, the counts
-        seen after each earlier reset are added (a lower bound: what came between a reset
-        and the next one beyond that is lost with it)."""
-        total = self._carried + self.data.warning.number
-        return {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(total) if n}
+        return self.watch.warnings(self.data)
 
     def description(self) -> str:
         return model_xml(self.spec)
