@@ -76,14 +76,6 @@ class World(ABC):
 
     bodies: list[Body]
     columns: list[str]
-    #: How many times the simulator reset its own state so far (MuJoCo does when the
-    #: physics go unstable: NaN, Inf or huge accelerations), counted by :meth:`stepper`
-    #: and kept by :meth:`save` / :meth:`load`; a world that cannot reset stays at 0.
-    physics_resets: int = 0
-    #: What the last of them looked like (:meth:`stepper` sets it): ``time_before``,
-    #: ``time_after`` (s), ``warnings`` (the simulator's warning counters right after it,
-    #: by name) and ``where`` (e.g. the joint of the bad acceleration), or None.
-    last_reset: dict[str, Any] | None = None
 
     @abstractmethod
     def io(self, index: int, *, fuse: bool) -> AgentIO:
@@ -104,6 +96,22 @@ class World(ABC):
         """A call that writes, for the current state, the simulated time into
         ``time: (1,)``, agent i's raw observables into ``observables[i]`` and the world's
         columns into ``world: (len(columns),)``."""
+
+    @property
+    def physics_resets(self) -> int:
+        """How many times the simulator reset its own state so far (MuJoCo does when the
+        physics go unstable: a NaN, Inf or huge position, velocity or acceleration),
+        counted by :meth:`stepper` and kept by :meth:`save` / :meth:`load`; 0 for a world
+        that cannot reset."""
+        return 0
+
+    @property
+    def last_reset(self) -> dict[str, Any] | None:
+        """The last of them, or None: ``time_before``, ``time_after`` (the simulated time
+        at the start and the end of its control step, s), ``warnings`` (the simulator's
+        warning counters right after it, by name) and ``where`` (e.g. the joint of the
+        bad acceleration, or None)."""
+        return None
 
     @abstractmethod
     def apply_event(self, event: Any) -> None:
