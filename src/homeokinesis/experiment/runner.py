@@ -749,8 +749,10 @@ class Simulation:
         if self.signals is None:
             return
         kept = self._trim_physics_events(step)  # the resets from here on happen again
-        if kept or (self.run_dir / PHYSICS_EVENTS).exists():
+        if kept:
             write_atomic(self.run_dir / PHYSICS_EVENTS, "".join(json.dumps(e) + "\n" for e in kept))
+        else:
+            remove_quietly(self.run_dir / PHYSICS_EVENTS)
         self.manifest.remove(
             lambda rel, e: not ("stream" in e and e.get("logged", e["steps"])[0] >= step)
         )
