@@ -587,7 +587,14 @@ ROBOT = RobotEntry(
         # whipping (55 km, MuJoCo's BADQACC) within 200 000 steps; with 0.05 none; 0.02
         # left one of two seeds flipping. kp 1000, kd 50: with the position servo's 3000
         # and 100 it flung itself higher (segments 3.9-7.5 m up, seeds 0-4) and with
-        # noise 0.1 was thrown off.
+        # noise 0.1 was thrown off. Seeds 0-19, 200 000 steps: never thrown off (no
+        # MuJoCo reset or bad-state warning, highest segment 2.8-5.5 m, below the
+        # snake's own 6 m length), but its landings sink a capsule 18-30 cm into the
+        # floor (at 99.9 % of the steps 8-10 cm), as MuJoCo's default contact (solref
+        # timeconst 20 ms, the floor's, which wins) lets them; the floor's elasticity
+        # also doubles the jumps. The floor's contact is the world's (a 5 ms timeconst:
+        # 2-4 cm, 1.2 cm, jumps 125-306 instead of 377-442, measured), not one of these
+        # settings: max_force 70 N m still sank 19-28 cm.
         "dep": {
             "body.sensors": "angle",
             "body.servo": "position",
