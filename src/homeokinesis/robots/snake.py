@@ -591,10 +591,11 @@ ROBOT = RobotEntry(
         # MuJoCo reset or bad-state warning, highest segment 2.8-5.5 m, below the
         # snake's own 6 m length), but its landings sink a capsule 18-30 cm into the
         # floor (at 99.9 % of the steps 8-10 cm), as MuJoCo's default contact (solref
-        # timeconst 20 ms, the floor's, which wins) lets them; the floor's elasticity
-        # also doubles the jumps. The floor's contact is the world's (a 5 ms timeconst:
-        # 2-4 cm, 1.2 cm, jumps 125-306 instead of 377-442, measured), not one of these
-        # settings: max_force 70 N m still sank 19-28 cm.
+        # timeconst 20 ms, the floor's, which wins) lets them, and the soft floor
+        # springs it into two to three times as many jumps. The floor's contact is the
+        # world's (a 5 ms timeconst: 2-4 cm, 1.2 cm; seeds 0-4 jumped 133-209 times
+        # instead of 377-442, measured), not one of these settings: max_force 70 N m
+        # still sank 19-28 cm.
         "dep": {
             "body.sensors": "angle",
             "body.servo": "position",
