@@ -186,7 +186,7 @@ def test_a_mujoco_environment_s_reset_is_counted_but_not_its_episodes():
     assert world.last_reset["warnings"] == {"mjWARN_BADQVEL": 1}
 
 
-@pytest.mark.parametrize("name", ["snake", "stamper"])
+@pytest.mark.parametrize("name", ["snake", "snake-cage", "stamper"])
 def test_no_reset_is_seen_in_a_healthy_run(name):
     cfg = dataclasses.replace(scenario(name), steps=3000)
     sim = Simulation(cfg, None)
