@@ -60,7 +60,7 @@ def test_stop_ends_the_run_at_the_reset_with_one_line_and_the_logs_before_it(
     for part in (
         "mjWARN_BADQACC",
         "DOF 0, joint body0/spring",
-        "world.timestep = 0.002 s",
+        "most likely the physics step (0.002 s) is too large",
         f"The run stopped at step {FIRST_RESET + 1}.",
         f"the logs of steps 0-{FIRST_RESET} and a checkpoint at step 20",
         "--set on_physics_reset=continue",

@@ -68,7 +68,21 @@ _BAD_WHAT = {
 
 class PhysicsReset(HomeokinesisError):
     """The simulator reset its own state (the physics went unstable) and the run's
-    ``on_physics_reset`` is ``stop``; the message says what happened, where and why."""
+    ``on_physics_reset`` is ``stop``; the message says what happened, where and why.
+
+    Attributes:
+        event: the reset's record (as in ``physics_events.jsonl``; {} if not known).
+    """
+
+    event: dict[str, Any] = {}  # noqa: RUF012 (read only; set per instance by of())
+
+    @classmethod
+    def of(cls, event: dict[str, Any]) -> PhysicsReset:
+        """The error for the reset ``event`` (the message, constructor and pickle as any
+        exception's, so that it crosses processes, e.g. a sweep's workers)."""
+        exc = cls(reset_message(event))
+        exc.event = event
+        return exc
 
 
 @dataclasses.dataclass
@@ -455,13 +469,17 @@ class Simulation:
             )
         if isinstance(exc, PhysicsReset):
             dt = self.cfg.world.timestep
+            smaller = (  # where the run's world.timestep is the physics step
+                f"; a smaller physics step may avoid them: `--set world.timestep={dt / 4:g}`"
+                if exc.event.get("timestep") == dt
+                else ""
+            )
             return (
                 f"The run stopped at step {self.step}. {saved} To run on through resets "
                 "(each counted, its step left out of the metrics): "
                 f'on_physics_reset = "continue" in {where}/config.toml, then '
                 f"`homeokinesis resume {where}` ({go_on}), or a new run with `--set "
-                "on_physics_reset=continue`; a smaller physics step may avoid them: "
-                f"`--set world.timestep={dt / 4:g}`. `homeokinesis plot {where}` analyses "
+                f"on_physics_reset=continue`{smaller}. `homeokinesis plot {where}` analyses "
                 "what is there."
             )
         return (
@@ -541,7 +559,7 @@ class Simulation:
         }
         self.physics_events.append(event)
         if cfg.on_physics_reset == "stop":
-            raise PhysicsReset(reset_message(event, cfg.world.timestep))
+            raise PhysicsReset.of(event)
 
     def _write_physics_events(self) -> None:
         """Append the resets recorded since the last call to ``physics_events.jsonl``."""
@@ -874,9 +892,9 @@ def config_differences(cfg: RunConfig, state: dict[str, Any]) -> list[tuple[str,
     ]
 
 
-def reset_message(event: dict[str, Any], timestep: float) -> str:
-    """One line on a reset of the simulator: when, what MuJoCo found bad and where, and
-    the likely cause (``timestep``: the run's physics step, s)."""
+def reset_message(event: dict[str, Any]) -> str:
+    """One line on a reset of the simulator (its record, as in ``physics_events.jsonl``):
+    when, what MuJoCo found bad and where, and the likely cause."""
     warnings = event.get("warnings") or {}
     bad = [name for name in _BAD_WHAT if warnings.get(name)]
     if bad:
@@ -886,10 +904,12 @@ def reset_message(event: dict[str, Any], timestep: float) -> str:
         what = "no warning says why"
     t = event.get("time_before")
     when = f" (t = {t:.4f} s)" if isinstance(t, float) else ""
+    dt = event.get("timestep")
+    step = f"the physics step ({dt:g} s)" if isinstance(dt, float) else "the physics step"
     return (
         f"MuJoCo reset the simulation during control step {event['step']}{when}: {what}. "
-        f"The physics went unstable: most likely world.timestep = {timestep:g} s is too "
-        "large for this model (its stiffness, contacts or actuator gains)."
+        f"The physics went unstable: most likely {step} is too large for this model (its "
+        "stiffness, contacts or actuator gains)."
     )
 
 

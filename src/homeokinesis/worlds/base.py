@@ -109,8 +109,8 @@ class World(ABC):
     def last_reset(self) -> dict[str, Any] | None:
         """The last of them, or None: ``time_before``, ``time_after`` (the simulated time
         at the start and the end of its control step, s), ``warnings`` (the simulator's
-        warning counters right after it, by name) and ``where`` (e.g. the joint of the
-        bad acceleration, or None)."""
+        warning counters right after it, by name), ``where`` (e.g. the joint of the
+        bad acceleration, or None) and ``timestep`` (the physics step, s)."""
         return None
 
     @abstractmethod

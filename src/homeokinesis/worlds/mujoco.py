@@ -123,6 +123,7 @@ class ResetWatch:
             "time_after": float(data.time),
             "warnings": {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(number) if n},
             "where": where,
+            "timestep": float(model.opt.timestep),
         }
 
     def warnings(self, data: mujoco.MjData) -> dict[str, int]:
