@@ -247,7 +247,7 @@ class GymWorld(World):
             obs, reward, terminated, truncated, _ = env.step(shaped.astype(dtype, copy=False))
             # before an episode's end resets the env: that reset is the env's, not MuJoCo's
             reset = False
-            if watch is not None and (data.time < t0 + short or (t0 == 0.0 and bad.any())):
+            if watch is not None and (data.time < t0 + short or (t0 == 0.0 and bad())):
                 watch.note(model, data, t0)
                 reset = True
             self._reward = float(reward)

@@ -34,8 +34,6 @@ BAD_STATE = {
     "mjWARN_BADQACC": "dof",
 }
 _BAD = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE]
-_BAD_SLICE = slice(min(_BAD), max(_BAD) + 1)
-assert _BAD == list(range(_BAD_SLICE.start, _BAD_SLICE.stop)), "MuJoCo's warnings were renumbered"
 #: The world's own counters in a checkpoint (resets, warnings carried over them).
 PHYSICS_FILE = "physics.json"
 
@@ -98,11 +96,18 @@ class ResetWatch:
         return not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
 
     @staticmethod
-    def bounds(model: mujoco.MjModel, data: mujoco.MjData, nstep: int) -> tuple[float, np.ndarray]:
+    def bounds(
+        model: mujoco.MjModel, data: mujoco.MjData, nstep: int
+    ) -> tuple[float, Callable[[], bool]]:
         """(``short``, ``bad``): a control step of ``nstep`` physics steps that began at
         ``t0`` reset the state if ``data.time < t0 + short``, or if ``t0 == 0`` and
-        ``bad.any()`` (a live view of the bad-state warnings' counters)."""
-        return (nstep - 0.5) * model.opt.timestep, data.warning.number[_BAD_SLICE]
+        ``bad()`` (whether a bad-state warning is counted now)."""
+        number = data.warning.number  # a live view
+
+        def bad() -> bool:
+            return bool(number[_BAD].any())
+
+        return (nstep - 0.5) * model.opt.timestep, bad
 
     def note(self, model: mujoco.MjModel, data: mujoco.MjData, time_before: float) -> None:
         """Count a reset during the control step that began at ``time_before`` (s) and
@@ -238,7 +243,7 @@ class MujocoWorld(World):
         def advance() -> bool:
             t0 = data.time
             step(model, data, nstep)
-            if data.time < t0 + short or (t0 == 0.0 and bad.any()):
+            if data.time < t0 + short or (t0 == 0.0 and bad()):
                 watch.note(model, data, t0)
                 return True
             return False
