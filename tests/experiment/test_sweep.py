@@ -40,7 +40,8 @@ from homeokinesis.experiment.sweep import (
 from homeokinesis.experiment.sweep_cli import summary_lines
 
 STEPS = 300
-# gravity the physics cannot take: NaN sensors at step 1, a SensorError (a real blow-up)
+# gravity the physics cannot take: MuJoCo resets the state in step 0 (a real blow-up),
+# which stops the run (on_physics_reset = "stop")
 GRID = {"world.gravity": ["-9.81", "-1e308"]}
 OK, BAD = "world.gravity=-9.81,seed0", "world.gravity=-1e+308,seed0"
 
@@ -269,7 +270,9 @@ def test_a_failed_run_is_recorded_and_the_sweep_goes_on_then_resumes(tmp_path, c
     assert ok["world.gravity"] == -9.81 and bad["world.gravity"] == -1e308
     assert isinstance(ok["motion_onset_step"], int | None) and ok["run.rows"] == STEPS
     assert bad["status"] == "failed" and bad["steps_done"] < STEPS and bad["run.rows"] is None
-    assert bad["error"].startswith("SensorError: sensor vector has NaN")
+    assert bad["error"].startswith(
+        "PhysicsReset: MuJoCo reset the simulation during control step 0"
+    )
     assert "Traceback" in bad["traceback"]
     assert (out / BAD / "error.txt").read_text() == bad["traceback"]
     assert (out / "report.html").is_file() and (out / BAD / "report.html").is_file()
@@ -449,7 +452,9 @@ def test_local_and_ray_backends_give_the_same_run_directories_and_rows(tmp_path,
         backend="ray",
         progress=False,
     )
-    assert failing.failed[0]["error"].startswith("SensorError: sensor vector has NaN")
+    assert failing.failed[0]["error"].startswith(
+        "PhysicsReset: MuJoCo reset the simulation during control step 0"
+    )
     assert (tmp_path / "ray-failed" / failing.failed[0]["run"] / "error.txt").is_file()
 
 
