@@ -84,8 +84,10 @@ class World(ABC):
         ``(src, divisor, dst, gain)``: x = src / divisor, dst = y * gain."""
 
     @abstractmethod
-    def stepper(self) -> Callable[[], None]:
-        """A call that advances the world by one control step."""
+    def stepper(self) -> Callable[[], bool | None]:
+        """A call that advances the world by one control step; it returns True when the
+        simulator reset its own state during that step (then :attr:`physics_resets` has
+        counted it and :attr:`last_reset` describes it), else False or None."""
 
     @abstractmethod
     def logger(
@@ -94,6 +96,22 @@ class World(ABC):
         """A call that writes, for the current state, the simulated time into
         ``time: (1,)``, agent i's raw observables into ``observables[i]`` and the world's
         columns into ``world: (len(columns),)``."""
+
+    @property
+    def physics_resets(self) -> int:
+        """How many times the simulator reset its own state so far (MuJoCo does when the
+        physics go unstable: a NaN, Inf or huge position, velocity or acceleration),
+        counted by :meth:`stepper` and kept by :meth:`save` / :meth:`load`; 0 for a world
+        that cannot reset."""
+        return 0
+
+    @property
+    def last_reset(self) -> dict[str, Any] | None:
+        """The last of them, or None: ``time_before``, ``time_after`` (the simulated time
+        at the start and the end of its control step, s), ``warnings`` (the simulator's
+        warning counters right after it, by name), ``where`` (e.g. the joint of the
+        bad acceleration, or None) and ``timestep`` (the physics step, s)."""
+        return None
 
     @abstractmethod
     def apply_event(self, event: Any) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,16 @@ from homeokinesis.robots.world import Obstacle, build_world, model_xml
 from homeokinesis.worlds.base import AgentIO, World
 
 OBSTACLE_EVENTS = ("add_obstacle", "move_obstacle", "remove_obstacle")
+#: The warnings with which MuJoCo resets the state (mj_checkPos, mj_checkVel,
+#: mj_checkAcc: a NaN, Inf or huge value), and what their ``lastinfo`` indexes.
+BAD_STATE = {
+    "mjWARN_BADQPOS": "qpos",
+    "mjWARN_BADQVEL": "dof",
+    "mjWARN_BADQACC": "dof",
+}
+_BAD = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE]
+#: The world's own counters in a checkpoint (resets, warnings carried over them).
+PHYSICS_FILE = "physics.json"
 
 
 def make_robot(cfg: Any, index: int) -> Robot:
@@ -50,6 +61,112 @@ def _event_obstacles(cfg: Any) -> list[Obstacle]:
             seen.add(e.target)
             out.append(Obstacle(name=e.target, pos=tuple(e.pos), size=tuple(e.size)))
     return out
+
+
+class ResetWatch:
+    """MuJoCo's own resets of a simulation's state: detected, counted, described.
+
+    MuJoCo checks ``qpos``, ``qvel`` and ``qacc`` in every physics step; finding a NaN, an
+    Inf or a huge value it resets the state (``mj_resetData``: time 0, every warning
+    counter cleared), sets that warning's counter to 1 and goes on, unless the model
+    disables it (``mjDSBL_AUTORESET``). Without a reset a control step of ``nstep``
+    physics steps ends at ``t0 + nstep dt``; after one in its k-th physics step at
+    ``(nstep - k + 1) dt``, less by at least a whole physics step, unless ``t0 = 0`` and
+    ``k = 1``: then the bad-state warning (cleared at every reset, so set only by this
+    one) tells. A world's stepper compares the two (:meth:`bounds`) and calls
+    :meth:`note` on a reset: two float reads per control step otherwise.
+
+    Attributes:
+        resets: resets seen so far.
+        last: the last one (:attr:`World.last_reset`), or None.
+    """
+
+    def __init__(self) -> None:
+        self.resets = 0
+        self.last: dict[str, Any] | None = None
+        # a reset clears the warning counters: what they held is carried here, as far
+        # as it is seen (the counters right after each reset)
+        self._carried = np.zeros(mujoco.mjtWarning.mjNWARNING.value, dtype=np.int64)
+        self._since_reset = np.zeros_like(self._carried)
+
+    @staticmethod
+    def possible(model: mujoco.MjModel) -> bool:
+        """Whether MuJoCo may reset this model's state (it does unless the model disables
+        it; a bad state then stays, and NaN sensors end the run)."""
+        return not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
+
+    @staticmethod
+    def bounds(
+        model: mujoco.MjModel, data: mujoco.MjData, nstep: int
+    ) -> tuple[float, Callable[[], bool]]:
+        """(``short``, ``bad``): a control step of ``nstep`` physics steps that began at
+        ``t0`` reset the state if ``data.time < t0 + short``, or if ``t0 == 0`` and
+        ``bad()`` (whether a bad-state warning is counted now)."""
+        number = data.warning.number  # a live view
+
+        def bad() -> bool:
+            return bool(number[_BAD].any())
+
+        return (nstep - 0.5) * model.opt.timestep, bad
+
+    def note(self, model: mujoco.MjModel, data: mujoco.MjData, time_before: float) -> None:
+        """Count a reset during the control step that began at ``time_before`` (s) and
+        describe it in :attr:`last`."""
+        number = data.warning.number
+        self.resets += 1
+        # the counters seen after the previous reset were cleared by this one
+        self._carried += self._since_reset
+        self._since_reset[:] = number
+        where = None
+        for name, index in BAD_STATE.items():
+            w = int(getattr(mujoco.mjtWarning, name))
+            if number[w]:
+                where = _where(model, index, int(data.warning.lastinfo[w]))
+                break
+        self.last = {
+            "time_before": float(time_before),
+            "time_after": float(data.time),
+            "warnings": {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(number) if n},
+            "where": where,
+            "timestep": float(model.opt.timestep),
+        }
+
+    def warnings(self, data: mujoco.MjData) -> dict[str, int]:
+        """MuJoCo's warning counters over the run, by name, those not zero: the counts
+        seen after each earlier reset are added to ``data``'s (a lower bound: what came
+        between a reset and the next one beyond that was cleared with it)."""
+        total = self._carried + data.warning.number
+        return {mujoco.mjtWarning(i).name: int(n) for i, n in enumerate(total) if n}
+
+    def state(self) -> dict[str, Any]:
+        """The counters as JSON data, for a checkpoint."""
+        return {
+            "physics_resets": self.resets,
+            "last_reset": self.last,
+            "carried": self._carried.tolist(),
+            "since_reset": self._since_reset.tolist(),
+        }
+
+    def set_state(self, facts: dict[str, Any]) -> None:
+        """Restore :meth:`state` (``{}``: a checkpoint written before resets were
+        counted, none seen)."""
+        self.resets = int(facts.get("physics_resets", 0))
+        self.last = facts.get("last_reset")
+        self._carried[:] = facts.get("carried", 0)
+        self._since_reset[:] = facts.get("since_reset", 0)
+
+
+def _where(model: mujoco.MjModel, index: str, i: int) -> str:
+    """'DOF 7, joint snake0/j3': a ``qpos`` or ``dof`` index with its joint's name."""
+    if index == "dof":
+        joint = int(model.dof_jntid[i]) if 0 <= i < model.nv else -1
+        label = f"DOF {i}"
+    else:
+        below = np.flatnonzero(model.jnt_qposadr <= i)
+        joint = int(below[-1]) if len(below) and 0 <= i < model.nq else -1
+        label = f"qpos {i}"
+    name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, joint) if joint >= 0 else None
+    return f"{label}, joint {name}" if name else label
 
 
 class MujocoWorld(World):
@@ -95,6 +212,7 @@ class MujocoWorld(World):
             f"contacts/{robots[a].prefix}-{robots[b].prefix}" for a, b in self._pairs
         ]
         self.columns = [*self.contact_columns, *(f"qpos{k}" for k in range(self.model.nq))]
+        self.watch = ResetWatch()
 
     def reset(self) -> None:
         """Back to the start state in place (the same ``MjData``, so the callables stay
@@ -119,8 +237,31 @@ class MujocoWorld(World):
             linear,
         )
 
-    def stepper(self) -> Callable[[], None]:
-        return functools.partial(mujoco.mj_step, self.model, self.data, nstep=self.cfg.substeps)
+    def stepper(self) -> Callable[[], bool | None]:
+        model, data, nstep = self.model, self.data, self.cfg.substeps
+        step = mujoco.mj_step
+        watch = self.watch
+        if not watch.possible(model):
+            return functools.partial(step, model, data, nstep=nstep)
+        short, bad = watch.bounds(model, data, nstep)
+
+        def advance() -> bool:
+            t0 = data.time
+            step(model, data, nstep)
+            if data.time < t0 + short or (t0 == 0.0 and bad()):
+                watch.note(model, data, t0)
+                return True
+            return False
+
+        return advance
+
+    @property
+    def physics_resets(self) -> int:
+        return self.watch.resets
+
+    @property
+    def last_reset(self) -> dict[str, Any] | None:
+        return self.watch.last
 
     def logger(
         self, time: np.ndarray, observables: list[np.ndarray], world: np.ndarray
@@ -215,21 +356,20 @@ class MujocoWorld(World):
     # ---- checkpoints -------------------------------------------------------------------
     def save(self, folder: Path) -> None:
         dump_pickle(self.data, Path(folder) / "mjdata.pkl")
+        (Path(folder) / PHYSICS_FILE).write_text(json.dumps(self.watch.state()))
 
     def load(self, folder: Path, step: int) -> None:
         self.data = load_pickle(Path(folder) / "mjdata.pkl")
+        path = Path(folder) / PHYSICS_FILE
+        # a checkpoint written before resets were counted has none: none were seen
+        self.watch.set_state(json.loads(path.read_text()) if path.exists() else {})
         for e in self.cfg.events:  # the model's changes are not in the data: replay them
             if e.step < step and e.kind in OBSTACLE_EVENTS:
                 self.apply_model_event(e)
 
     # ---- facts -------------------------------------------------------------------------
     def warnings(self) -> dict[str, int]:
-        out = {}
-        for i in range(len(self.data.warning)):
-            number = int(self.data.warning[i].number)
-            if number:
-                out[mujoco.mjtWarning(i).name] = number
-        return out
+        return self.watch.warnings(self.data)
 
     def description(self) -> str:
         return model_xml(self.spec)
