@@ -164,6 +164,12 @@ def main() -> None:
     ap.add_argument("--out", default=None, help="write the markdown table here")
     ap.add_argument("--pictures", default=None, help="a folder for one PNG per model")
     ap.add_argument("--only", default=None, help="a comma list of model names' first words")
+    ap.add_argument(
+        "--table-only",
+        action="store_true",
+        help="run nothing: the table of the runs already in --root (a run not there is "
+        "left out of its row's count)",
+    )
     args = ap.parse_args()
     a, _, b = args.seeds.partition("-")
     seeds = list(range(int(a), int(b or a) + 1))
@@ -183,7 +189,7 @@ def main() -> None:
         return name.split(" (")[0].replace(" ", "_")
 
     # seed by seed, so that an interrupted measurement has every model at the first seeds
-    for seed in seeds:
+    for seed in [] if args.table_only else seeds:
         for name in names:
             for rule in RULES:
                 out = root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"
@@ -193,8 +199,13 @@ def main() -> None:
         for rule in RULES:
             rows = []
             for seed in seeds:
-                rows.append(row(root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"))
+                out = root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"
+                if args.table_only and not out.exists():
+                    continue
+                rows.append(row(out))
                 print(slug(name), rule, seed, rows[-1], flush=True)
+            if not rows:
+                continue
             ok = [r for r in rows if r["runs"]]
             if args.pictures and ok and rule == "homeokinetic":
                 picture(
