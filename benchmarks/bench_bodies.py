@@ -2,10 +2,11 @@
 
 Runs every model of ``../shared/models`` (Menagerie's go2, h1, panda, shadow hand, x2;
 myo_sim's elbow, hand and legs), dm_control's suite quadruped, walker, humanoid and
-cheetah, and gymnasium's ant, half_cheetah, swimmer and hopper model files with each rule at its defaults, ``--steps`` control steps, for each seed, one
-after the other (``homeokinesis run FILE --quiet``), then reads each run directory from
-disk and writes the table of docs/real-robots.md and one picture per model (its last
-logged pose, rendered off-screen) into ``--pictures``.
+cheetah, and gymnasium's ant, half_cheetah, swimmer and hopper model files with each
+rule at its defaults, ``--steps`` control steps, for each seed, one after the other
+(``homeokinesis run FILE --quiet``), then reads each run directory from disk and writes
+the table of docs/real-robots.md and one picture per model (its last logged pose,
+rendered off-screen) into ``--pictures``.
 
 Per run, the run's own metrics.json (its definitions: docs or metric_docs.py): MuJoCo
 resets (``mujoco_resets``), warnings (``mujoco_warnings_total``), non-finite
