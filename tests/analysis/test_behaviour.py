@@ -209,3 +209,19 @@ def test_a_fixed_base_has_joint_metrics_but_no_posture(tmp_path):
     for key in ("root_height", "upside_down_fraction", "off_floor_fraction", "root_path_length"):
         assert m[key] is None, key
     assert m["motion_onset_step"] == 977 and m["joint_range_visited_mean"] is not None
+
+
+def test_a_model_body_is_dead_only_when_its_joints_stop_moving_at_all():
+    """A slow walker is alive: the model files' liveness is the joints' range of motion
+    over the last DEAD_WINDOW_STEPS, not the 1.5 rad/s of an active window."""
+    from homeokinesis.analysis.metrics import DEAD_MOTION, end_motion
+
+    steps = np.arange(12_000)
+    agent = {"characterization": {"joints": [{"qpos_column": "qpos7"}, {"qpos_column": "q8"}]}}
+    slow = 0.2 * np.sin(steps * 0.01)  # 0.002 rad/s at most: never an active window
+    still = np.where(steps < 6000, slow, 0.05)  # moves, then holds still for 6 000 steps
+    sig = {"qpos7": slow, "q8": still}
+    assert end_motion(agent, sig, steps) == pytest.approx(0.4, rel=1e-3)
+    sig = {"qpos7": np.full(12_000, 0.3), "q8": still}
+    assert end_motion(agent, sig, steps) == 0.0 < DEAD_MOTION
+    assert end_motion({"characterization": {}}, sig, steps) is None

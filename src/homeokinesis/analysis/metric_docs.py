@@ -94,7 +94,11 @@ AGENT_METRICS: dict[str, str] = {
     "end_active_fraction": "Share of the windows starting in the last DEAD_WINDOW_STEPS "
     "(5 000) steps that are active (the whole run if shorter).",
     "dead": "True when no window in the last DEAD_WINDOW_STEPS (5 000) steps is active: the "
-    "actuated joints (the stamper: its rocking) stopped moving; the summary warns.",
+    "actuated joints (the stamper: its rocking) stopped moving; the summary warns. For a "
+    "model file: when none of its actuated joints moved more than DEAD_MOTION (0.01 rad or "
+    "m) over those steps (end_motion_max), however slowly it moved.",
+    "end_motion_max": "A model file's largest range of motion (max - min) of one actuated "
+    "joint over the last DEAD_WINDOW_STEPS steps, rad or m.",
     "motion_onset_note": "Why motion_onset_step was not computed.",
     "c_self_coupling_dominant_fraction": "From the motion onset on, the share of (row i, "
     "params row) pairs in which |C_ii| is strictly the largest |entry| of row i of C, "

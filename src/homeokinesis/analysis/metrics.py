@@ -678,6 +678,24 @@ def model_joint_speed(
     return None
 
 
+#: a model's body is dead when none of its actuated joints moved more than this over the
+#: last DEAD_WINDOW_STEPS, rad (hinges) or m (slides): 0.01 rad is 0.6 degrees
+DEAD_MOTION = 0.01
+
+
+def end_motion(agent: dict, sig: dict, steps: np.ndarray) -> float | None:
+    """The largest range of motion (max - min of q) of an actuated joint over the rows of
+    the last DEAD_WINDOW_STEPS steps, rad or m; None without joint columns."""
+    ch = agent.get("characterization") or {}
+    cols = [j["qpos_column"] for j in ch.get("joints") or [] if j.get("qpos_column") in sig]
+    if not cols or not len(steps):
+        return None
+    late = steps >= steps[-1] - B.DEAD_WINDOW_STEPS + 1
+    q = np.column_stack([sig[c][late] for c in cols])
+    q = q[np.isfinite(q).all(axis=1)]
+    return float((q.max(axis=0) - q.min(axis=0)).max()) if len(q) else None
+
+
 def range_visited(q: np.ndarray, lo: float, hi: float, bins: int = RANGE_BINS) -> float:
     """Share of the range [lo, hi] visited by the positions ``q``: the range is split into
     ``bins`` equal bins, and the share is the number of bins holding at least one finite
@@ -759,6 +777,12 @@ def model_metrics(
         )
     else:
         res.update(_activity(steps, onset_windows(speed, log_every, seg), log_every))
+    motion = end_motion(agent, sig, steps)
+    if motion is not None:
+        # a real body is alive while its joints move at all, however slowly: a go2
+        # walking 35 m under DEP moves its joints below the windows' 1.5 rad/s
+        res["end_motion_max"] = motion
+        res["dead"] = motion < DEAD_MOTION
     has = all(f"{p}/{o}" in sig for o in MODEL_OBSERVABLES)
     moves = bool(ch.get("root_moves", True))
     if has and len(steps) and moves:

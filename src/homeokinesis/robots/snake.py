@@ -589,13 +589,11 @@ ROBOT = RobotEntry(
         # and 100 it flung itself higher (segments 3.9-7.5 m up, seeds 0-4) and with
         # noise 0.1 was thrown off. Seeds 0-19, 200 000 steps: never thrown off (no
         # MuJoCo reset or bad-state warning, highest segment 2.8-5.5 m, below the
-        # snake's own 6 m length), but its landings sink a capsule 18-30 cm into the
-        # floor (at 99.9 % of the steps 8-10 cm), as MuJoCo's default contact (solref
-        # timeconst 20 ms, the floor's, which wins) lets them, and the soft floor
-        # springs it into two to three times as many jumps. The floor's contact is the
-        # world's (a 5 ms timeconst: 2-4 cm, 1.2 cm; seeds 0-4 jumped 133-209 times
-        # instead of 377-442, measured), not one of these settings: max_force 70 N m
-        # still sank 19-28 cm.
+        # snake's own 6 m length), but its landings sank a capsule 18-30 cm into the
+        # floor (8-10 cm at 99.9 % of the steps) under MuJoCo's default contact (solref
+        # timeconst 20 ms, the floor's, which wins), and the soft floor sprang it into
+        # two to three times as many jumps; max_force 70 N m still sank 19-28 cm. A 5 ms
+        # floor: 2-4 cm, 1.2 cm at 99.9 % (seeds 0-19), 133-209 jumps (seeds 0-4).
         "dep": {
             "body.sensors": "angle",
             "body.servo": "position",
@@ -603,6 +601,7 @@ ROBOT = RobotEntry(
             "body.kd": 50.0,
             "controller.timedist": 2.0,
             "wiring.sensor_noise.strength": 0.05,
+            "world.floor_timeconst": 0.005,
         },
     },
     # its metrics (motion onset, sit-ups, jumps, the centre's track) and Figures 6-8 are

@@ -94,6 +94,16 @@ class WorldConfig:
         default=0.0001,
         metadata={"help": "rolling friction of the floor, m (used with floor_condim 6)"},
     )
+    # the floor's contact stiffness (MuJoCo's solref time constant; the floor's wins in
+    # robot-floor contacts, as its priority says): MuJoCo's default 0.02 s lets a body
+    # landing at metres per second sink tens of cm; MuJoCo wants at least 2 timesteps
+    floor_timeconst: float = field(
+        default=0.02,
+        metadata={
+            "help": "contact time constant of the floor, s (MuJoCo's solref; smaller is "
+            "stiffer: less sinking on landings; at least 2 x timestep)"
+        },
+    )
     floor_half_size: float = field(
         default=20.0,
         metadata={
@@ -160,6 +170,8 @@ class WorldConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"{name} must be >= 0{unit}, got {value}")
+        if not (math.isfinite(self.floor_timeconst) and self.floor_timeconst > 0):
+            raise ConfigError(f"floor_timeconst must be > 0 s, got {self.floor_timeconst}")
         if self.floor_condim not in (1, 3, 4, 6):
             raise ConfigError(f"floor_condim must be one of 1, 3, 4, 6, got {self.floor_condim}")
         if not self.floor_half_size > 0:
@@ -362,6 +374,7 @@ def _add_floor(world: mujoco.MjsBody, config: WorldConfig, material: str) -> Non
         ],
         condim=config.floor_condim,
         priority=1,
+        solref=[config.floor_timeconst, 1.0],
         material=material,
         rgba=[1.0, 1.0, 1.0, 1.0] if config.textures else [0.3, 0.35, 0.4, 1.0],
     )
