@@ -397,6 +397,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sweep_cli.add_parser(sub)
 
+    from homeokinesis.rl import cli as rl_cli
+
+    rl_cli.add_parser(sub)
+
     li = sub.add_parser("list", help="list scenarios and robots")
     li.add_argument("--settings", action="store_true", help="also list the run settings")
     li.add_argument("--scenario", default="snake", help="whose settings --settings lists")
