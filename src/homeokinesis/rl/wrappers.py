@@ -19,10 +19,11 @@ is left as it is. On a MuJoCo env (``env.unwrapped.model``, ``.data``):
   model file's wiring gives DEP.
 
 :class:`NonFiniteTruncation` ends an episode as a *truncation* when the physics goes bad:
-a NaN or Inf in the observation or the reward, or (on a MuJoCo env) a new bad-acceleration
-warning (MuJoCo then resets the state itself, so the next observation would be a silent
-jump). The step returns the last good observation, reward 0, ``truncated=True`` and
-``info["nonfinite"] = True``, so no NaN reaches the replay buffer, and the episode ends.
+a NaN or Inf in the observation or the reward, or (on a MuJoCo env) a new warning of a
+bad position, velocity or acceleration (MuJoCo then resets the state itself, so the next
+observation would be a silent jump). The step returns the last good observation, reward
+0, ``truncated=True`` and ``info["nonfinite"] = True``, so no NaN reaches the replay
+buffer, and the episode ends.
 """
 
 from __future__ import annotations
@@ -36,6 +37,12 @@ import numpy as np
 from homeokinesis.errors import ConfigError
 
 SENSOR_KINDS = ("auto", "muscle", "joint")
+# MuJoCo's warnings of an unstable simulation (it then resets the state itself)
+_UNSTABLE = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+)
 
 
 def _mujoco(env: gym.Env) -> tuple[Any, Any]:
@@ -141,9 +148,11 @@ class NonFiniteTruncation(gym.Wrapper):
         self.truncations = 0
 
     def _badqacc(self) -> int:
+        """MuJoCo's count of bad position, velocity and acceleration warnings so far."""
         if self._data is None:
             return 0
-        return int(self._data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number)
+        w = self._data.warning
+        return sum(int(w[k].number) for k in _UNSTABLE)
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)

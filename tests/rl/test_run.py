@@ -1,0 +1,194 @@
+"""The rl command's run directory: a tiny end-to-end run, resume, determinism, bad input."""
+
+import json
+import zipfile
+
+import pyarrow.parquet as pq
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from homeokinesis.cli import main
+from homeokinesis.config import replace_path
+from homeokinesis.rl import run as rl_run
+from homeokinesis.rl.config import RLConfig
+
+TINY = [
+    "--set", "eval_every=100",
+    "--set", "checkpoint_every=100",
+    "--set", "eval_episodes=2",
+    "--set", "explore.warmup_steps=50",
+    "--set", "batch_size=16",
+    "--set", "net_arch=[16]",
+    "--quiet",
+]  # fmt: skip
+
+
+def _cfg(algo: str = "sac", steps: int = 300) -> RLConfig:
+    cfg = RLConfig(
+        env="InvertedPendulum-v5",
+        algo=algo,
+        steps=steps,
+        eval_every=100,
+        checkpoint_every=100,
+        eval_episodes=2,
+        batch_size=16,
+        net_arch=(16,),
+    )
+    return replace_path(cfg, "explore.warmup_steps", 50)
+
+
+def _tables(d):
+    return [pq.read_table(d / "curves" / f).to_pylist() for f in ("train.parquet", "eval.parquet")]
+
+
+def _policy(d, step):
+    with zipfile.ZipFile(d / "checkpoints" / f"step-{step:010d}" / "model.zip") as z:
+        return z.read("policy.pth"), z.read("actor.optimizer.pth")
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_cli_writes_a_run_directory(tmp_path, algo, capsys):
+    out = tmp_path / "run"
+    assert (
+        main(
+            [
+                "rl",
+                "InvertedPendulum-v5",
+                "--algo",
+                algo,
+                "--steps",
+                "200",
+                "--out",
+                str(out),
+                *TINY,
+            ]
+        )
+        == 0
+    )
+    for rel in ("config.toml", "meta.json", "manifest.json", "report.html", "summary.json"):
+        assert (out / rel).is_file(), rel
+    ck = out / "checkpoints" / "step-0000000200"
+    for rel in (
+        "model.zip",
+        "replay_buffer.pkl",
+        "envs.pkl",
+        "state.json",
+        "explorer/member-00.npz",
+    ):
+        assert (ck / rel).is_file(), rel
+    assert not (out / "checkpoints" / "step-0000000100").exists()  # only the latest is kept
+    train, ev = _tables(out)
+    assert {r["step"] for r in ev} == {0, 100, 200} and len(ev) == 6
+    assert train and all(0 < r["step"] <= 200 and r["length"] >= 1 for r in train)
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["torch"].startswith("2.13.0") and meta["explorer_senses"] == "joint"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["explorer_actions"] + summary["policy_actions"] == 200
+    assert summary["explorer_actions"] >= 50  # the warm-up
+    assert "data:image/png;base64," in (out / "report.html").read_text()
+    files = json.loads((out / "manifest.json").read_text())["files"]
+    assert "curves/eval.parquet" in files and "checkpoints/step-0000000200/model.zip" in files
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_resume_continues_bit_for_bit(tmp_path, algo):
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    a = rl_run.create(_cfg(algo), whole)
+    a.train(progress=False)
+    a.close()
+    b = rl_run.create(_cfg(algo), cut)
+    b.train(until=100, progress=False)  # as if stopped after its first checkpoint
+    b.close()
+    assert not (cut / "summary.json").exists()
+    b = rl_run.resume(cut)
+    assert b.model.num_timesteps == 100
+    b.train(progress=False)
+    b.close()
+    assert _tables(whole) == _tables(cut)
+    assert _policy(whole, 300) == _policy(cut, 300)
+
+
+def test_identical_runs_are_identical(tmp_path):
+    runs = []
+    for name in ("one", "two"):
+        r = rl_run.create(_cfg(steps=200), tmp_path / name)
+        r.train(progress=False)
+        r.close()
+        runs.append(tmp_path / name)
+    assert _tables(runs[0]) == _tables(runs[1])
+    assert _policy(runs[0], 200) == _policy(runs[1], 200)
+
+
+def test_cli_resume_extends_a_finished_run(tmp_path):
+    out = tmp_path / "run"
+    assert main(["rl", "InvertedPendulum-v5", "--steps", "100", "--out", str(out), *TINY]) == 0
+    assert main(["rl", "--resume", str(out), "--steps", "200", "--quiet"]) == 0
+    assert {r["step"] for r in _tables(out)[1]} == {0, 100, 200}
+    assert "steps = 200" in (out / "config.toml").read_text()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["rl", "InvertedPendulum-v5", "--set", "explore.scheme=noisy"], "explore.scheme"),
+        (["rl", "InvertedPendulum-v5", "--set", "eval_every=300"], "checkpoint_every"),
+        (["rl", "InvertedPendulum-v5", "--set", "gama=0.9"], "gama"),
+        (["rl", "NoSuchEnv-v9"], "NoSuchEnv"),
+        (["rl", "CartPole-v1"], "not a Box"),
+        (["rl"], "env id"),
+    ],
+)
+def test_bad_input_is_one_line(tmp_path, argv, message, capsys):
+    assert main([*argv, "--out", str(tmp_path / "x"), "--steps", "10"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err and "Traceback" not in err
+
+
+def test_resume_of_a_busy_or_foreign_directory(tmp_path, capsys):
+    assert main(["rl", "--resume", str(tmp_path)]) == 2
+    assert "not an RL run directory" in capsys.readouterr().err
+    out = tmp_path / "run"
+    run = rl_run.create(_cfg(steps=200), out)
+    try:
+        run.train(until=100, progress=False)  # a checkpoint, and the lock still held
+        assert main(["rl", "InvertedPendulum-v5", "--out", str(out)]) == 2
+        assert "not empty" in capsys.readouterr().err
+        assert main(["rl", "--resume", str(out)]) == 2
+        assert "pid" in capsys.readouterr().err  # names the holder
+    finally:
+        run.close()
+
+
+def test_muscle_run_resumes_bit_for_bit(tmp_path):
+    from homeokinesis.rl import myolegs
+
+    if not myolegs.default_model().is_file():
+        pytest.skip("the myo_sim models are not here")
+    cfg = RLConfig(
+        env=myolegs.ENV_ID,
+        steps=160,
+        max_episode_steps=30,  # episodes end (and the envs reset) inside every chunk
+        eval_every=80,
+        checkpoint_every=80,
+        eval_episodes=1,
+        batch_size=16,
+        net_arch=(16,),
+        force_scale=0.1,
+    )
+    cfg = replace_path(cfg, "explore.warmup_steps", 40)
+    cfg = replace_path(cfg, "explore.intervention_proba", 0.2)
+    a = rl_run.create(cfg, tmp_path / "whole")
+    assert a.model.sensor_source == "info" and a.model.explorer.n_sensors == 80
+    a.train(progress=False)
+    a.close()
+    b = rl_run.create(cfg, tmp_path / "cut")
+    b.train(until=80, progress=False)
+    b.close()
+    b = rl_run.resume(tmp_path / "cut")
+    b.train(progress=False)
+    b.close()
+    train, ev = _tables(tmp_path / "whole")
+    assert len(train) >= 4 and any(r["explorer_steps"] for r in train[2:])
+    assert _tables(tmp_path / "whole") == _tables(tmp_path / "cut")
+    assert _policy(tmp_path / "whole", 160) == _policy(tmp_path / "cut", 160)
