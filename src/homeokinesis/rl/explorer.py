@@ -35,8 +35,9 @@ def observation_scaling(low: np.ndarray, high: np.ndarray) -> tuple[np.ndarray, 
     low = np.asarray(low, dtype=np.float64).reshape(-1)
     high = np.asarray(high, dtype=np.float64).reshape(-1)
     ok = np.isfinite(low) & np.isfinite(high) & (high > low)
-    centre = np.where(ok, (high + low) / 2, 0.0)
-    half = np.where(ok, (high - low) / 2, 1.0)
+    centre, half = np.zeros(low.size), np.ones(low.size)
+    centre[ok] = (high[ok] + low[ok]) / 2
+    half[ok] = (high[ok] - low[ok]) / 2
     return centre, half
 
 
