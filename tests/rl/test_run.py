@@ -192,3 +192,28 @@ def test_muscle_run_resumes_bit_for_bit(tmp_path):
     assert len(train) >= 4 and any(r["explorer_steps"] for r in train[2:])
     assert _tables(tmp_path / "whole") == _tables(tmp_path / "cut")
     assert _policy(tmp_path / "whole", 160) == _policy(tmp_path / "cut", 160)
+
+
+def test_test_episodes_and_interventions_in_the_curves(tmp_path):
+    cfg = replace_path(_cfg(steps=300), "explore.intervention_proba", 1.0)
+    cfg = replace_path(cfg, "explore.test_episode_every", 2)
+    run = rl_run.create(cfg, tmp_path / "run")
+    run.train(progress=False)
+    run.close()
+    train, _ = _tables(tmp_path / "run")
+    # with probability 1 the explorer acts on every step but in test episodes (every 2nd)
+    late = [r for r in train if r["step"] - r["length"] >= 50]  # begun after the warm-up
+    assert any(r["test"] for r in late) and any(not r["test"] for r in late)
+    for r in late:
+        assert r["explorer_steps"] == (0 if r["test"] else r["length"])
+    assert [r["test"] for r in train] == [i % 2 == 1 for i in range(len(train))]
+
+
+@pytest.mark.parametrize("rule", ["homeokinetic", "sox"])
+def test_any_rule_explores(tmp_path, rule, capsys):
+    out = tmp_path / rule
+    argv = ["rl", "Pendulum-v1", "--rule", rule, "--scheme", "dep_only", "--steps", "100"]
+    assert main([*argv, "--out", str(out), *TINY]) == 0
+    assert 'rule = "' + rule + '"' in (out / "config.toml").read_text()
+    assert json.loads((out / "summary.json").read_text())["explorer_actions"] == 100
+    assert (out / "checkpoints" / "step-0000000100" / "explorer" / "member-00.npz").is_file()

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
+import signal
 import sys
 from pathlib import Path
 from typing import Any
@@ -115,6 +116,18 @@ def command(args: argparse.Namespace) -> int:
         print(f"run directory: {out}", file=sys.stderr)
     try:
         run.train(progress=not args.quiet)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Interrupted)
+        from homeokinesis.experiment.interrupts import Interrupted, signal_name
+        from homeokinesis.rl.run import latest_checkpoint
+
+        signum = getattr(exc, "signum", signal.SIGINT)
+        ckpt = latest_checkpoint(run.out)
+        where = f"its last checkpoint is {ckpt.name}" if ckpt else "it has no checkpoint yet"
+        raise Interrupted(
+            signum,
+            f"stopped by {signal_name(signum)} at step {run.model.num_timesteps}; {where}; "
+            f"continue with `homeokinesis rl --resume {run.out}`",
+        ) from None
     finally:
         run.close()
     print(f"report: {run.out / 'report.html'}", file=sys.stderr)

@@ -26,7 +26,6 @@ import dataclasses
 import datetime as _dt
 import json
 import platform
-import random
 import shutil
 import sys
 import time
@@ -41,12 +40,10 @@ from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment.lock import RunLock, command_line
 from homeokinesis.experiment.manifest import Manifest
 from homeokinesis.experiment.manifest import load as load_manifest
-from homeokinesis.experiment.storage import dump_pickle, load_pickle, write_atomic
-from homeokinesis.rl import curves, env_state
+from homeokinesis.experiment.storage import write_atomic
+from homeokinesis.rl import checkpoint, curves, env_state
 from homeokinesis.rl.build import agent_kwargs, attach_explorer, make_vec, sensor_kind
 from homeokinesis.rl.config import RLConfig
-
-CHECKPOINTS = "checkpoints"
 
 
 def _versions() -> dict[str, Any]:
@@ -154,7 +151,7 @@ class Run:
         self.eval_seconds += time.perf_counter() - t0
 
     # ---- storage
-    def _write_curves(self) -> dict[Path, dict[str, Any]]:
+    def write_curves(self) -> dict[Path, dict[str, Any]]:
         folder = self.out / "curves"
         folder.mkdir(exist_ok=True)
         files = {
@@ -167,55 +164,9 @@ class Run:
         }
         return {p: {"rows": n} for p, n in files.items()}
 
-    def _state(self) -> dict[str, Any]:
-        m = self.model
-        ex = m.explorer
-        return {
-            "step": int(m.num_timesteps),
-            "schedule": m.schedule.state(),
-            "dep_sensors": None if m.dep_sensors is None else m.dep_sensors.tolist(),
-            "episode_dep": m._episode_dep.tolist(),
-            "explorer_seconds": 0.0 if ex is None else ex.seconds,
-            "explorer_calls": 0 if ex is None else ex.calls,
-            "train_seconds": self.train_seconds,
-            "eval_seconds": self.eval_seconds,
-            "train_rows": len(m.train_episodes),
-            "eval_rows": len(self.eval_rows),
-        }
-
     def checkpoint(self) -> Path:
-        """Write checkpoints/step-N (in a temporary folder, renamed when complete), the
-        curves, and drop the older checkpoints."""
-        import torch
-
-        step = int(self.model.num_timesteps)
-        final = self.out / CHECKPOINTS / f"step-{step:010d}"
-        tmp = final.with_name(f".{final.name}.tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
-        self.model.save(tmp / "model.zip")
-        self.model.save_replay_buffer(tmp / "replay_buffer.pkl")
-        if self.model.explorer is not None:
-            self.model.explorer.save(tmp / "explorer")
-        rng = {
-            "torch": torch.get_rng_state(),
-            "numpy": np.random.get_state(),  # noqa: NPY002 (SB3 samples from it)
-            "random": random.getstate(),
-            "action_space": self.model.action_space.np_random.bit_generator.state,
-        }
-        envs = [env_state.get_state(e) for e in self.vec.envs]
-        dump_pickle({"envs": envs, "rng": rng}, tmp / "envs.pkl")
-        write_atomic(tmp / "state.json", json.dumps(self._state(), indent=1) + "\n")
-        shutil.rmtree(final, ignore_errors=True)
-        tmp.rename(final)
-        listed = {p: {"checkpoint": step} for p in sorted(final.rglob("*")) if p.is_file()}
-        listed.update(self._write_curves())
-        self.manifest.add(listed)
-        for old in (self.out / CHECKPOINTS).glob("step-*"):
-            if old != final:
-                shutil.rmtree(old, ignore_errors=True)
-        self.manifest.remove(lambda rel, e: (self.out / rel).exists())
-        return final
+        """Write checkpoints/step-N and the curves; drop the older checkpoints."""
+        return checkpoint.write(self)
 
     def finish(self) -> None:
         """summary.json and report.html."""
@@ -292,14 +243,8 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
 
 
 def latest_checkpoint(run_dir: Path) -> Path | None:
-    """The newest complete checkpoint folder listed in the manifest, or None."""
-    files = load_manifest(Path(run_dir)) or {}
-    steps = {e["checkpoint"] for e in files.values() if "checkpoint" in e}
-    for step in sorted(steps, reverse=True):
-        folder = Path(run_dir) / CHECKPOINTS / f"step-{step:010d}"
-        if (folder / "state.json").is_file():
-            return folder
-    return None
+    """The newest complete checkpoint folder of a run directory, or None."""
+    return checkpoint.latest(run_dir)
 
 
 def resume(run_dir: Path, *, steps: int | None = None) -> Run:
@@ -312,55 +257,25 @@ def resume(run_dir: Path, *, steps: int | None = None) -> Run:
     Raises:
         HomeokinesisError: not an RL run, no checkpoint, or the directory is in use.
     """
-    import torch
-
-    from homeokinesis.rl.agents import ALGOS
-
     run_dir = Path(run_dir)
     cfg = read_config(run_dir)
     if steps is not None:
         cfg = dataclasses.replace(cfg, steps=steps)
-    ckpt = latest_checkpoint(run_dir)
+    ckpt = checkpoint.latest(run_dir)
     if ckpt is None:
         raise HomeokinesisError(f"{run_dir} has no complete checkpoint to resume from")
     lock = RunLock(run_dir, "resume")
     lock.acquire()
-    manifest = Manifest(run_dir, load_manifest(run_dir))
-    if steps is not None:  # the new total is the run's setting from now on
-        from homeokinesis.experiment.rundir import to_toml
+    try:
+        manifest = Manifest(run_dir, load_manifest(run_dir))
+        if steps is not None:  # the new total is the run's setting from now on
+            from homeokinesis.experiment.rundir import to_toml
 
-        write_atomic(run_dir / "config.toml", to_toml(to_mapping(cfg)))
-        manifest.add({run_dir / "config.toml": {}})
-    run = Run(cfg, run_dir, lock, manifest)
-    state = json.loads((ckpt / "state.json").read_text())
-    saved = load_pickle(ckpt / "envs.pkl")
-    restorable = all(env_state.restorable(e) for e in run.vec.envs)
-    if restorable:
-        for env, s in zip(run.vec.envs, saved["envs"]):
-            env_state.set_state(env, s)
-    model = ALGOS[cfg.algo].load(
-        ckpt / "model.zip", env=run.vec, device="cpu", force_reset=not restorable
-    )
-    # SB3's load seeds the envs' next reset and the action space with the run's seed, as
-    # at the start of a run: the resumed envs continue their own streams instead
-    run.vec._reset_seeds()
-    model.action_space.np_random.bit_generator.state = saved["rng"]["action_space"]
-    model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-    run.model = model
-    attach_explorer(cfg, model)
-    if model.explorer is not None:
-        model.explorer.load(ckpt / "explorer")
-        model.explorer.seconds = state["explorer_seconds"]
-        model.explorer.calls = state["explorer_calls"]
-    model.schedule.set_state(state["schedule"])
-    if restorable and state["dep_sensors"] is not None:
-        model.dep_sensors = np.asarray(state["dep_sensors"], dtype=np.float64)
-    model._episode_dep[:] = state["episode_dep"]
-    model.train_episodes = curves.read(run_dir / "curves" / "train.parquet")[: state["train_rows"]]
-    run.eval_rows = curves.read(run_dir / "curves" / "eval.parquet")[: state["eval_rows"]]
-    run.train_seconds, run.eval_seconds = state["train_seconds"], state["eval_seconds"]
-    # the generators last: building the agent above drew from them
-    torch.set_rng_state(saved["rng"]["torch"])
-    np.random.set_state(saved["rng"]["numpy"])  # noqa: NPY002 (SB3 samples from it)
-    random.setstate(saved["rng"]["random"])
+            write_atomic(run_dir / "config.toml", to_toml(to_mapping(cfg)))
+            manifest.add({run_dir / "config.toml": {}})
+        run = Run(cfg, run_dir, lock, manifest)
+        checkpoint.restore(run, ckpt)
+    except BaseException:
+        lock.release()
+        raise
     return run

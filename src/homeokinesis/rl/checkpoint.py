@@ -1,0 +1,134 @@
+"""A run's checkpoint: everything the next chunk of training reads, written and read back.
+
+``checkpoints/step-N/`` holds SB3's model (``model.zip``: networks, optimisers, counters,
+last observation), SB3's replay buffer (``replay_buffer.pkl``), the explorer's
+controllers (``explorer/member-RR.npz``, each by its ``save``), every env's state and the
+torch, NumPy, ``random`` and action-space generators (``envs.pkl``), and the schedule,
+the explorer's last sensors, counters and timings (``state.json``). It is written into a
+temporary folder, renamed when complete and listed in the manifest; the older ones are
+then removed.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from homeokinesis.experiment.manifest import load as load_manifest
+from homeokinesis.experiment.storage import dump_pickle, load_pickle, write_atomic
+from homeokinesis.rl import curves, env_state
+
+CHECKPOINTS = "checkpoints"
+
+
+def _state(run: Any) -> dict[str, Any]:
+    m = run.model
+    ex = m.explorer
+    return {
+        "step": int(m.num_timesteps),
+        "schedule": m.schedule.state(),
+        "dep_sensors": None if m.dep_sensors is None else m.dep_sensors.tolist(),
+        "episode_dep": m._episode_dep.tolist(),
+        "explorer_seconds": 0.0 if ex is None else ex.seconds,
+        "explorer_calls": 0 if ex is None else ex.calls,
+        "train_seconds": run.train_seconds,
+        "eval_seconds": run.eval_seconds,
+        "train_rows": len(m.train_episodes),
+        "eval_rows": len(run.eval_rows),
+    }
+
+
+def write(run: Any) -> Path:
+    """Write checkpoints/step-N (in a temporary folder, renamed when complete), the
+    curves, and drop the older checkpoints."""
+    import torch
+
+    step = int(run.model.num_timesteps)
+    final = run.out / CHECKPOINTS / f"step-{step:010d}"
+    tmp = final.with_name(f".{final.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    run.model.save(tmp / "model.zip")
+    run.model.save_replay_buffer(tmp / "replay_buffer.pkl")
+    if run.model.explorer is not None:
+        run.model.explorer.save(tmp / "explorer")
+    rng = {
+        "torch": torch.get_rng_state(),
+        "numpy": np.random.get_state(),  # noqa: NPY002 (SB3 samples from it)
+        "random": random.getstate(),
+        "action_space": run.model.action_space.np_random.bit_generator.state,
+    }
+    envs = [env_state.get_state(e) for e in run.vec.envs]
+    dump_pickle({"envs": envs, "rng": rng}, tmp / "envs.pkl")
+    write_atomic(tmp / "state.json", json.dumps(_state(run), indent=1) + "\n")
+    shutil.rmtree(final, ignore_errors=True)
+    tmp.rename(final)
+    listed = {p: {"checkpoint": step} for p in sorted(final.rglob("*")) if p.is_file()}
+    listed.update(run.write_curves())
+    run.manifest.add(listed)
+    for old in (run.out / CHECKPOINTS).glob("step-*"):
+        if old != final:
+            shutil.rmtree(old, ignore_errors=True)
+    run.manifest.remove(lambda rel, e: (run.out / rel).exists())
+    return final
+
+
+def latest(run_dir: Path) -> Path | None:
+    """The newest complete checkpoint folder listed in the manifest, or None."""
+    files = load_manifest(Path(run_dir)) or {}
+    steps = {e["checkpoint"] for e in files.values() if "checkpoint" in e}
+    for step in sorted(steps, reverse=True):
+        folder = Path(run_dir) / CHECKPOINTS / f"step-{step:010d}"
+        if (folder / "state.json").is_file():
+            return folder
+    return None
+
+
+def restore(run: Any, ckpt: Path) -> None:
+    """Load the checkpoint folder ``ckpt`` into ``run`` (its envs built, no model yet).
+
+    Where an env's state cannot be captured (:func:`env_state.restorable`), SB3 resets
+    the envs instead.
+    """
+    import torch
+
+    from homeokinesis.rl.agents import ALGOS
+    from homeokinesis.rl.build import attach_explorer
+
+    cfg, run_dir = run.cfg, run.out
+    state = json.loads((ckpt / "state.json").read_text())
+    saved = load_pickle(ckpt / "envs.pkl")
+    restorable = all(env_state.restorable(e) for e in run.vec.envs)
+    if restorable:
+        for env, s in zip(run.vec.envs, saved["envs"]):
+            env_state.set_state(env, s)
+    model = ALGOS[cfg.algo].load(
+        ckpt / "model.zip", env=run.vec, device="cpu", force_reset=not restorable
+    )
+    # SB3's load seeds the envs' next reset and the action space with the run's seed, as
+    # at the start of a run: the resumed envs continue their own streams instead
+    run.vec._reset_seeds()
+    model.action_space.np_random.bit_generator.state = saved["rng"]["action_space"]
+    model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+    run.model = model
+    attach_explorer(cfg, model)
+    if model.explorer is not None:
+        model.explorer.load(ckpt / "explorer")
+        model.explorer.seconds = state["explorer_seconds"]
+        model.explorer.calls = state["explorer_calls"]
+    model.schedule.set_state(state["schedule"])
+    if restorable and state["dep_sensors"] is not None:
+        model.dep_sensors = np.asarray(state["dep_sensors"], dtype=np.float64)
+    model._episode_dep[:] = state["episode_dep"]
+    model.train_episodes = curves.read(run_dir / "curves" / "train.parquet")[: state["train_rows"]]
+    run.eval_rows = curves.read(run_dir / "curves" / "eval.parquet")[: state["eval_rows"]]
+    run.train_seconds, run.eval_seconds = state["train_seconds"], state["eval_seconds"]
+    # the generators last: building the agent above drew from them
+    torch.set_rng_state(saved["rng"]["torch"])
+    np.random.set_state(saved["rng"]["numpy"])  # noqa: NPY002 (SB3 samples from it)
+    random.setstate(saved["rng"]["random"])
