@@ -136,6 +136,7 @@ def test_cli_resume_extends_a_finished_run(tmp_path):
         (["rl", "InvertedPendulum-v5", "--set", "gama=0.9"], "gama"),
         (["rl", "NoSuchEnv-v9"], "NoSuchEnv"),
         (["rl", "CartPole-v1"], "not a Box"),
+        (["rl", "InvertedPendulum-v5", "--set", "reward=forward"], "reward"),
         (["rl"], "env id"),
     ],
 )
@@ -217,3 +218,19 @@ def test_any_rule_explores(tmp_path, rule, capsys):
     assert 'rule = "' + rule + '"' in (out / "config.toml").read_text()
     assert json.loads((out / "summary.json").read_text())["explorer_actions"] == 100
     assert (out / "checkpoints" / "step-0000000100" / "explorer" / "member-00.npz").is_file()
+
+
+def test_a_model_file_is_an_env(tmp_path):
+    from pathlib import Path
+
+    go2 = Path(__file__).resolve().parents[3] / "shared/models/menagerie/unitree_go2/scene.xml"
+    if not go2.is_file():
+        pytest.skip("the menagerie models are not here")
+    out = tmp_path / "go2"
+    argv = ["rl", str(go2), "--steps", "100", "--set", "max_episode_steps=40"]
+    assert main([*argv, "--out", str(out), *TINY]) == 0
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["explorer_senses"] == "observation" and meta["action_shape"] == [12]
+    train, ev = _tables(out)
+    assert [r["length"] for r in train] == [40, 40] and ev[0]["length"] == 40
+    assert any(r["return"] != 0 for r in train)  # the forward reward

@@ -30,11 +30,7 @@ def make_env(cfg: RLConfig) -> gym.Env:
     from stable_baselines3.common.monitor import Monitor
 
     _register()
-    kwargs = {} if cfg.max_episode_steps is None else {"max_episode_steps": cfg.max_episode_steps}
-    try:
-        env = gym.make(cfg.env, **kwargs)
-    except gym.error.Error as exc:
-        raise ConfigError(f"env {cfg.env!r}: {' '.join(str(exc).split())}") from None
+    env = _base_env(cfg)
     for what, space in (("action", env.action_space), ("observation", env.observation_space)):
         if not isinstance(space, gym.spaces.Box):
             raise ConfigError(f"env {cfg.env!r}: its {what} space is not a Box")
@@ -42,6 +38,44 @@ def make_env(cfg: RLConfig) -> gym.Env:
     if kind != "observation":
         env = DEPSensors(env, kind=kind, force_scale=cfg.force_scale)
     return Monitor(NonFiniteTruncation(env))
+
+
+MODEL_FILE_EPISODE = 1000
+"""Episode length of a model file's env, env steps (10 s at the default 10 ms)."""
+
+
+def _ours(env_id: str) -> bool:
+    """Whether ``env_id`` is one of our robots' envs (they take a ``reward`` keyword)."""
+    try:
+        from homeokinesis.envs import ENV_IDS
+    except ImportError:
+        return False
+    return env_id in ENV_IDS
+
+
+def _base_env(cfg: RLConfig) -> gym.Env:
+    """The env of ``cfg.env``, with its time limit, before our wrappers."""
+    if cfg.env.endswith(".xml"):
+        from homeokinesis.envs import HomeokinesisEnv
+
+        reward = "forward" if cfg.reward == "auto" else cfg.reward
+        env = HomeokinesisEnv(cfg.env, reward=reward)
+        limit = cfg.max_episode_steps or MODEL_FILE_EPISODE
+        return gym.wrappers.TimeLimit(env, max_episode_steps=limit)
+    kwargs: dict[str, Any] = {}
+    if cfg.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = cfg.max_episode_steps
+    if _ours(cfg.env):
+        kwargs["reward"] = "forward" if cfg.reward == "auto" else cfg.reward
+    elif cfg.reward != "auto":
+        raise ConfigError(
+            f"reward = {cfg.reward!r} applies to our robots' envs and model files only; "
+            f"{cfg.env} has its own reward (leave reward = 'auto')"
+        )
+    try:
+        return gym.make(cfg.env, **kwargs)
+    except gym.error.Error as exc:
+        raise ConfigError(f"env {cfg.env!r}: {' '.join(str(exc).split())}") from None
 
 
 def sensor_kind(cfg: RLConfig, env: gym.Env) -> str:

@@ -10,6 +10,7 @@ from homeokinesis.rl.schemes import ExploreConfig
 
 ALGOS = ("sac", "td3")
 SENSORS = ("auto", "observation", "muscle", "joint")
+REWARDS = ("auto", "none", "forward")
 
 
 @dataclass(frozen=True)
@@ -18,14 +19,21 @@ class RLConfig:
 
     env: str = param(
         "InvertedPendulum-v5",
-        "a Gymnasium env id (e.g. Ant-v5, homeokinesis/MyoLegsWalk-v0, homeokinesis/Snake-v0)",
+        "a Gymnasium env id (e.g. Ant-v5, homeokinesis/MyoLegsWalk-v0, homeokinesis/Snake-v0) "
+        "or a MuJoCo model file (.xml), wired as homeokinesis run wires it",
     )
     algo: str = param("sac", "the off-policy algorithm of Stable-Baselines3", choices=ALGOS)
     steps: int = param(100_000, "env steps of the run, all envs together", ge=1)
     seed: int = param(0, "seed of everything: envs, networks, explorer, schedule", ge=0)
     n_envs: int = param(1, "envs stepped together (one batched explorer)", ge=1)
     max_episode_steps: int | None = param(
-        None, "time limit of an episode, env steps (unset: the env's own)", ge=1
+        None, "time limit of an episode, env steps (unset: the env's own; model files 1000)", ge=1
+    )
+    reward: str = param(
+        "auto",
+        "our robots' envs and model files: none, or forward (the centre's displacement "
+        "along +x per step, m); auto: forward there, the env's own reward elsewhere",
+        choices=REWARDS,
     )
     sensors: str = param(
         "auto",
