@@ -143,7 +143,7 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         if not r["seeds"]:
             out.append(f"| {r['task']} | {r['arm']} | 0 | {r['steps']} | - | - | - |")
             continue
-        share = "-" if r["explorer_share"] in (None, 0.0) else f"{100 * r['explorer_share']:.2f} %"
+        share = "-" if r["explorer_share"] is None else f"{100 * r['explorer_share']:.2f} %"
         lo, hi = r["ci95"]
         out.append(
             f"| {r['task']} | {r['arm']} | {r['seeds']} | {r['steps']} | "

@@ -234,3 +234,23 @@ def test_a_model_file_is_an_env(tmp_path):
     train, ev = _tables(out)
     assert [r["length"] for r in train] == [40, 40] and ev[0]["length"] == 40
     assert any(r["return"] != 0 for r in train)  # the forward reward
+
+
+def test_two_envs_resume_bit_for_bit(tmp_path):
+    cfg = replace_path(_cfg(steps=200), "n_envs", 2)
+    cfg = replace_path(cfg, "max_episode_steps", 30)
+    cfg = replace_path(cfg, "explore.intervention_proba", 0.2)
+    a = rl_run.create(cfg, tmp_path / "whole")
+    a.train(progress=False)
+    a.close()
+    b = rl_run.create(cfg, tmp_path / "cut")
+    b.train(until=100, progress=False)
+    b.close()
+    b = rl_run.resume(tmp_path / "cut")
+    b.train(progress=False)
+    b.close()
+    train, _ = _tables(tmp_path / "whole")
+    assert {r["env"] for r in train} == {0, 1}
+    assert (tmp_path / "whole/checkpoints/step-0000000200/explorer/member-01.npz").is_file()
+    assert _tables(tmp_path / "whole") == _tables(tmp_path / "cut")
+    assert _policy(tmp_path / "whole", 200) == _policy(tmp_path / "cut", 200)

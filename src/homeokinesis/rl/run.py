@@ -195,7 +195,10 @@ def summary(run: Run) -> dict[str, Any]:
         "policy_actions": m.schedule.policy_actions,
         "explorer_seconds": ex_s,
         "train_seconds": run.train_seconds,
-        "explorer_share_of_train_time": ex_s / run.train_seconds if run.train_seconds else None,
+        # None without an explorer (scheme none)
+        "explorer_share_of_train_time": (
+            ex_s / run.train_seconds if run.train_seconds and m.explorer is not None else None
+        ),
         "nonfinite_truncations": sum(bool(e["nonfinite"]) for e in m.train_episodes),
     }
 
