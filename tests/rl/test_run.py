@@ -207,7 +207,10 @@ def test_test_episodes_and_interventions_in_the_curves(tmp_path):
     assert any(r["test"] for r in late) and any(not r["test"] for r in late)
     for r in late:
         assert r["explorer_steps"] == (0 if r["test"] else r["length"])
-    assert [r["test"] for r in train] == [i % 2 == 1 for i in range(len(train))]
+    # every 2nd episode is a test episode; in the warm-up the explorer acts in them too
+    for i, r in enumerate(train):
+        assert r["test"] == (i % 2 == 1 and r["explorer_steps"] == 0)
+    assert not any(r["test"] for r in train if r["step"] <= 50)
 
 
 @pytest.mark.parametrize("rule", ["homeokinetic", "sox"])

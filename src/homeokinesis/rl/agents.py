@@ -123,7 +123,9 @@ class ExploringMixin:
                         "env": i,
                         "return": float(ep["r"]),
                         "length": int(ep["l"]),
-                        "test": bool(self.schedule.test[i]),
+                        # a test episode in (or reaching into) the warm-up had the
+                        # explorer acting: it is not one of the policy alone
+                        "test": bool(self.schedule.test[i]) and self._episode_dep[i] == 0,
                         "explorer_steps": int(self._episode_dep[i]),
                         "nonfinite": bool(infos[i].get("nonfinite", False)),
                     }

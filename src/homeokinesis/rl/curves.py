@@ -11,7 +11,8 @@ import pyarrow.parquet as pq
 from homeokinesis.experiment.storage import write_atomic
 
 #: curves/train.parquet, one row per finished training episode (step: env steps of the
-#: run, all envs, when it ended; test: run by the policy alone; explorer_steps: steps in
+#: run, all envs, when it ended; test: a test episode run by the policy alone (a test
+#: episode in the warm-up, where the explorer acts, is not); explorer_steps: steps in
 #: it on which the explorer acted; nonfinite: ended by the non-finite truncation)
 TRAIN = {
     "step": pa.int64(),
