@@ -22,7 +22,9 @@ return against env steps, mean ± sd over seeds), and prints the table.
 
 The explorer's share of wall time is measured inside each run: the time spent in the
 explorer's batched controller calls (sensor scaling included) over the wall time of
-SB3's ``learn`` calls (collection, env steps and gradient updates), from summary.json.
+SB3's ``learn`` calls (collection, env steps and gradient updates), from summary.json;
+the last column adds all else the exploration does per step (the schedule's draw,
+reading the sensors, replacing the actions, the episode records).
 """
 
 from __future__ import annotations
@@ -95,13 +97,18 @@ def train_all(root: Path, args: argparse.Namespace) -> None:
                     run.close()
 
 
-def _final(d: Path) -> tuple[float, float | None] | None:
-    """(final evaluation mean return, explorer share) of a finished run, else None."""
+def _final(d: Path) -> tuple[float, float | None, float | None] | None:
+    """(final evaluation mean return, explorer share, exploration share) of a finished
+    run, else None."""
     p = d / "summary.json"
     if not p.is_file():
         return None
     s = json.loads(p.read_text())
-    return s["final_eval_mean"], s["explorer_share_of_train_time"]
+    return (
+        s["final_eval_mean"],
+        s["explorer_share_of_train_time"],
+        s.get("exploration_share_of_train_time"),
+    )
 
 
 def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -116,6 +123,7 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
             ]
             finals = np.array([g[0] for g in got])
             shares = [g[1] for g in got if g[1] is not None]
+            overheads = [g[2] for g in got if g[2] is not None]
             n = len(finals)
             row: dict[str, Any] = {"task": task, "arm": arm, "seeds": n, "steps": args.steps}
             if n:
@@ -128,6 +136,7 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
                     "ci95": [float(finals.mean() - half), float(finals.mean() + half)],
                     "finals": finals.tolist(),
                     "explorer_share": float(np.mean(shares)) if shares else None,
+                    "exploration_share": float(np.mean(overheads)) if overheads else None,
                 }
             rows.append(row)
     return rows
@@ -136,18 +145,22 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
 def markdown(rows: list[dict[str, Any]]) -> str:
     out = [
         "| task | exploration | seeds | steps | final eval return (mean ± sd) | 95 % CI | "
-        "explorer's share of train time |",
-        "|---|---|---|---|---|---|---|",
+        "explorer's share of train time | all exploration work's share |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if not r["seeds"]:
-            out.append(f"| {r['task']} | {r['arm']} | 0 | {r['steps']} | - | - | - |")
+            out.append(f"| {r['task']} | {r['arm']} | 0 | {r['steps']} | - | - | - | - |")
             continue
-        share = "-" if r["explorer_share"] is None else f"{100 * r['explorer_share']:.2f} %"
+        share, work = (
+            "-" if r[k] is None else f"{100 * r[k]:.2f} %"
+            for k in ("explorer_share", "exploration_share")
+        )
         lo, hi = r["ci95"]
         out.append(
             f"| {r['task']} | {r['arm']} | {r['seeds']} | {r['steps']} | "
-            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | {share} |"
+            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | {share} | "
+            f"{work} |"
         )
     return "\n".join(out) + "\n"
 

@@ -16,6 +16,7 @@ reset it). Every finished training episode is recorded in :attr:`train_episodes`
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -26,7 +27,15 @@ from homeokinesis.rl.explorer import INFO_KEY, Explorer
 from homeokinesis.rl.schemes import Schedule
 
 #: what ``save`` of SB3 must not pickle: kept in the run's own checkpoint files
-_OURS = ["explorer", "schedule", "sensor_source", "dep_sensors", "train_episodes", "_episode_dep"]
+_OURS = [
+    "explorer",
+    "schedule",
+    "sensor_source",
+    "dep_sensors",
+    "train_episodes",
+    "_episode_dep",
+    "exploration_seconds",
+]
 
 
 class ExploringMixin:
@@ -39,6 +48,8 @@ class ExploringMixin:
     schedule: Schedule | None = None
     sensor_source: str = "observation"
     dep_sensors: np.ndarray | None = None
+    #: wall time of everything the mixin adds to a step (schedule, explorer, sensors), s
+    exploration_seconds: float = 0.0
 
     def setup_exploration(
         self, explorer: Explorer | None, schedule: Schedule, sensor_source: str
@@ -51,6 +62,7 @@ class ExploringMixin:
         self.sensor_source = sensor_source
         self.train_episodes: list[dict[str, Any]] = []
         self._episode_dep = np.zeros(schedule.n_envs, dtype=np.int64)
+        self.exploration_seconds = 0.0
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), *_OURS]
@@ -92,6 +104,7 @@ class ExploringMixin:
         action, buffer_action = super()._sample_action(learning_starts, action_noise, n_envs)
         if self.schedule is None:
             return action, buffer_action
+        t0 = time.perf_counter()
         acts, stepped = self.schedule.decide(self.num_timesteps)
         if self.explorer is not None and stepped.any():
             y = self.explorer.step(self.dep_sensors)
@@ -100,6 +113,7 @@ class ExploringMixin:
                 buffer_action[acts] = y[acts]
                 action = self.policy.unscale_action(buffer_action)
                 self._episode_dep[acts] += 1
+        self.exploration_seconds += time.perf_counter() - t0
         return action, buffer_action
 
     def _store_transition(
@@ -114,6 +128,7 @@ class ExploringMixin:
         super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
         if self.schedule is None:
             return
+        t0 = time.perf_counter()
         for i, done in enumerate(dones):
             if done and "episode" in infos[i]:  # Monitor's summary of the episode
                 ep = infos[i]["episode"]
@@ -137,6 +152,7 @@ class ExploringMixin:
         else:
             rows = [self.env.reset_infos[i] if done else infos[i] for i, done in enumerate(dones)]
             self._read_sensors(rows)
+        self.exploration_seconds += time.perf_counter() - t0
 
 
 class ExploringSAC(ExploringMixin, SAC):

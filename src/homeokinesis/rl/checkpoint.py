@@ -36,6 +36,7 @@ def _state(run: Any) -> dict[str, Any]:
         "episode_dep": m._episode_dep.tolist(),
         "explorer_seconds": 0.0 if ex is None else ex.seconds,
         "explorer_calls": 0 if ex is None else ex.calls,
+        "exploration_seconds": m.exploration_seconds,
         "train_seconds": run.train_seconds,
         "eval_seconds": run.eval_seconds,
         "train_rows": len(m.train_episodes),
@@ -122,6 +123,7 @@ def restore(run: Any, ckpt: Path) -> None:
         model.explorer.seconds = state["explorer_seconds"]
         model.explorer.calls = state["explorer_calls"]
     model.schedule.set_state(state["schedule"])
+    model.exploration_seconds = state["exploration_seconds"]
     if restorable and state["dep_sensors"] is not None:
         model.dep_sensors = np.asarray(state["dep_sensors"], dtype=np.float64)
     model._episode_dep[:] = state["episode_dep"]

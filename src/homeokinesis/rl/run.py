@@ -199,6 +199,13 @@ def summary(run: Run) -> dict[str, Any]:
         "explorer_share_of_train_time": (
             ex_s / run.train_seconds if run.train_seconds and m.explorer is not None else None
         ),
+        # all the exploration adds to a step: the schedule, the explorer, reading sensors
+        "exploration_seconds": m.exploration_seconds,
+        "exploration_share_of_train_time": (
+            m.exploration_seconds / run.train_seconds
+            if run.train_seconds and m.explorer is not None
+            else None
+        ),
         "nonfinite_truncations": sum(bool(e["nonfinite"]) for e in m.train_episodes),
     }
 
