@@ -12,6 +12,7 @@ import ast
 import base64
 import contextlib
 import fnmatch
+import html
 import inspect
 import io
 import json
@@ -36,6 +37,7 @@ from homeokinesis.analysis import metric_docs, metrics, stamper
 from homeokinesis.analysis.metric_docs import DEFINITIONS, definition
 from homeokinesis.analysis.metrics import write_metrics
 from homeokinesis.analysis.report import (
+    FIGURE_CAPTIONS,
     NO_DEFINITION,
     fmt,
     metric_sections,
@@ -44,6 +46,7 @@ from homeokinesis.analysis.report import (
     write_report,
     write_sweep_report,
 )
+from tests.analysis.figures import content_problem
 
 #: Tests on the real run are marked slow: its fixture runs and renders it once, about 30 s.
 REAL_STEPS = 3000
@@ -92,8 +95,13 @@ class _Page(HTMLParser):
         self.images: list[dict] = []
         self.videos: list[dict] = []
         self.links: list[str] = []
+        self.classes: list[tuple[str, str]] = []  # (class of a cell, its text)
         self.title = ""
-        self._cell: list[str] | None = None
+        # a table inside a cell (a list metric's) is a table of its own, and its text is
+        # also the outer cell's, its cells separated by spaces
+        self._open: list[list[list[str]]] = []  # the tables being read, innermost last
+        self._cells: list[list[str]] = []  # the text of each open cell, innermost last
+        self._cell_classes: list[str] = []
         self._in_title = False
         self.feed(text)
 
@@ -101,10 +109,12 @@ class _Page(HTMLParser):
         a = dict(attrs)
         if tag == "table":
             self.tables.append([])
+            self._open.append(self.tables[-1])
         elif tag == "tr":
-            self.tables[-1].append([])
+            self._open[-1].append([])
         elif tag in ("td", "th"):
-            self._cell = []
+            self._cells.append([])
+            self._cell_classes.append(a.get("class") or "")
         elif tag == "img":
             self.images.append(a)
         elif tag == "video":
@@ -115,15 +125,22 @@ class _Page(HTMLParser):
             self._in_title = True
 
     def handle_endtag(self, tag):
-        if tag in ("td", "th") and self._cell is not None:
-            self.tables[-1][-1].append("".join(self._cell).strip())
-            self._cell = None
+        if tag in ("td", "th") and self._cells:
+            text = "".join(self._cells.pop()).strip()
+            cls = self._cell_classes.pop()
+            self._open[-1][-1].append(text)
+            if cls:
+                self.classes.append((cls, text))
+            if self._cells:
+                self._cells[-1].append(" ")
+        elif tag == "table" and self._open:
+            self._open.pop()
         elif tag == "title":
             self._in_title = False
 
     def handle_data(self, data):
-        if self._cell is not None:
-            self._cell.append(data)
+        for cell in self._cells:
+            cell.append(data)
         if self._in_title:
             self.title += data
 
@@ -169,11 +186,24 @@ def test_every_metric_is_shown_with_its_value_and_definition(real_run, real_repo
     agent = json.loads((real_run / "metrics.json").read_text())["agents"]["snake0"]
     names = dict(metric_sections({"agents": {"snake0": agent}})["agents"]["snake0"])
     assert len(names) >= 30
+    meta = json.loads((real_run / "meta.json").read_text())["agents"][0]
+    lists = 0
     for name, value in names.items():
         assert name in rows, f"metric {name} is not in the table"
         _, shown, doc = rows[name]
-        assert shown == fmt(value), name
+        if isinstance(value, list) and value:  # a small table: its header, then its rows
+            lists += 1
+            if isinstance(value[0], dict):
+                keys = list(value[0])
+                cells = keys + [fmt(r[k]) for r in value for k in keys]
+            else:
+                head = meta["channel_names"] if len(value) == meta["n_motors"] else None
+                cells = (head or [str(i) for i in range(len(value))]) + [fmt(v) for v in value]
+            assert shown.split() == cells, name
+        else:
+            assert shown == fmt(value), name
         assert doc == definition(name) != NO_DEFINITION, name
+    assert lists >= 2  # saturation_fraction by motor, center_area_growth by step
 
 
 @pytest.mark.slow
@@ -181,8 +211,13 @@ def test_figures_are_embedded_and_decode(real_run, real_report):
     from PIL import Image
 
     page = _Page(real_report[1])
-    plots = sorted((real_run / "plots").glob("*.png"))
+    order = list(FIGURE_CAPTIONS)
+    plots = sorted((real_run / "plots").glob("*.png"), key=lambda p: order.index(p.stem))
     assert len(plots) >= 4
+    # the run's own figures, in the order of their captions, each with its caption
+    assert [p.stem for p in plots] == [n for n in order if (real_run / f"plots/{n}.png").exists()]
+    for p in plots:
+        assert FIGURE_CAPTIONS[p.stem] in html.unescape(real_report[1])
     assert [img["alt"] for img in page.images] == [p.name for p in plots]
     for img, path in zip(page.images, plots):
         head = "data:image/png;base64,"
@@ -192,6 +227,13 @@ def test_figures_are_embedded_and_decode(real_run, real_report):
         with Image.open(io.BytesIO(data)) as im:
             im.load()
             assert im.size == png_size(data) == (int(img["width"]), int(img["height"]))
+
+
+@pytest.mark.slow
+def test_every_figure_of_a_real_run_shows_something(real_run):
+    plots = sorted((real_run / "plots").glob("*.png"))
+    assert len(plots) >= 5
+    assert [problem for p in plots if (problem := content_problem(p))] == []
 
 
 @pytest.mark.slow
@@ -240,7 +282,57 @@ def test_text_is_escaped_and_missing_definitions_are_shown(tmp_path):
     assert rows["mystery<b>"][2] == NO_DEFINITION
     assert rows["jump_count"][2] == definition("jump_count")
     assert undefined_metrics(metrics_json) == ["mystery<b>"]
-    assert "No figures in plots/." in text and not page.videos
+    assert "No figures in plots/: <code>homeokinesis plot" in text and not page.videos
+
+
+def test_settings_show_the_body_and_list_metrics_are_small_tables(tmp_path):
+    run = tmp_path / "dep"
+    run.mkdir()
+    config = {
+        "scenario": "snake",
+        "seed": 1,
+        "body": {"robot": "snake", "sensors": "angle", "servo": "position", "kp": 1000.0},
+        "controller": {"rule": "dep"},
+    }
+    (run / "config.toml").write_text(tomli_w.dumps(config))
+    agent = {"prefix": "snake0", "robot": "snake", "n_sensors": 2, "n_motors": 2}
+    agent |= {"channel_names": ["j0", "j1"], "sensor_names": ["s0", "s1"]}
+    (run / "meta.json").write_text(json.dumps({"agents": [agent]}))
+    growth = [{"step": 10000, "area": 72.9}, {"step": 20000, "area": 151.6}]
+    m = {"saturation_fraction": [0.25, 0.5], "center_area_growth": growth}
+    metrics_json = {"agents": {"snake0": {**m, "mujoco_resets": 2, "hints": ["kp is high"]}}}
+    (run / "metrics.json").write_text(json.dumps(metrics_json))
+    text = write_report(run).read_text()
+    page = _Page(text)
+    settings = {
+        row[0]: row[1] for t in page.tables if t[0][:2] == ["setting", "value"] for row in t[1:]
+    }
+    assert settings["robot"] == "snake"
+    assert settings["sensors"] == "angle" and settings["servo"] == "position"
+    assert "<h3>Body (snake)</h3>" in text
+    rows = _metric_rows(page)
+    assert rows["saturation_fraction"][1].split() == ["j0", "j1", "0.25", "0.5"]
+    assert rows["center_area_growth"][1].split() == [
+        "step",
+        "area",
+        "10000",
+        "72.9",
+        "20000",
+        "151.6",
+    ]
+    assert ("num alarm", "2") in page.classes  # mujoco_resets > 0 in red
+    assert '<p class="alarm"><code>mujoco_resets</code> = 2' in text
+    assert '<p class="alarm">kp is high</p>' in text
+    assert "hints" not in rows
+    # none in red where all is well
+    metrics_json["agents"]["snake0"] |= {"mujoco_resets": 0, "hints": []}
+    (run / "metrics.json").write_text(json.dumps(metrics_json))
+    assert "alarm" not in "".join(c for c, _ in _Page(write_report(run).read_text()).classes)
+    # an older config: the robot at the top level, its settings in a table of its name
+    old = {"scenario": "snake", "robot": "snake", "snake": {"kp": 5.0}}
+    (run / "config.toml").write_text(tomli_w.dumps(old))
+    text = write_report(run).read_text()
+    assert "<h3>Body (snake)</h3>" in text and "<td>kp</td><td>5.0</td>" in text
 
 
 def test_a_run_without_metrics_still_gets_a_page(tmp_path):
@@ -373,11 +465,18 @@ def test_sweep_page_has_a_row_per_run_and_a_figure_per_varying_setting(tmp_path,
     head = table[0]
     assert head[:3] == ["run", "seed", "controller.eps_c"]
     assert "jump_count" in head and "center_path_length" in head  # the snake's summary
-    runs = table[1:-2]
+    runs = table[1:]  # no mean over runs of different settings
     assert [r[0] for r in runs] == ["eps0-seed0", "eps0-seed1", "eps1-seed0", "eps1-seed1"]
     assert [r[2] for r in runs] == ["0.05", "0.05", "0.1", "0.1"]
     assert [r[head.index("jump_count")] for r in runs] == ["0", "1", "2", "3"]
-    assert table[-2][0] == "mean" and table[-2][head.index("jump_count")] == "1.5"
+    # a row per grid point: the mean ± sd over its seeds, never over both values
+    grid = page.table("controller.eps_c")
+    assert grid[0][:2] == ["controller.eps_c", "runs"]
+    jumps = grid[0].index("jump_count")
+    assert [(r[0], r[1], r[jumps]) for r in grid[1:]] == [
+        ("0.05", "2", "0.5 ± 0.7071"),
+        ("0.1", "2", "2.5 ± 0.7071"),
+    ]
     for r in sorted(sweep.glob("*/report.html")):
         assert f"{r.parent.name}/report.html" in page.links
     assert len(list(sweep.glob("*/report.html"))) == 4

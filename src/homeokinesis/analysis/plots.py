@@ -6,8 +6,10 @@ making plots never touches pyplot's global state or needs a display.
 
 from __future__ import annotations
 
+import json
 import math
 import re
+import warnings
 from pathlib import Path
 
 import matplotlib as mpl
@@ -15,6 +17,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 
 from homeokinesis.analysis.cache import read_columns
 from homeokinesis.analysis.logs import (
@@ -50,6 +54,23 @@ MAX_POINTS = 20_000
 #: column of a 10-inch axis at DPI, which looks the same as every point and draws 5x faster.
 ENVELOPE_POINTS = 4_000
 DPI = 100
+#: sensors_motors.png: each window shows WINDOW_STEPS control steps at full resolution,
+#: at the run's start ("early"), around the motion onset ("onset"; the middle of the run
+#: where none is known) and at its end ("late").
+WINDOW_STEPS = 300
+#: Bins of the parameter panels (each entry's mean per bin): a bin is 2-3 pixel columns.
+ENVELOPE_BINS = 400
+#: Bins of the whole-run rows of sensors_motors.png: a bin spans more than a period of
+#: the snake's oscillation (about 100 steps) in a run of 20 000 steps, so that its min and
+#: max trace the amplitude, not the phase.
+RUN_BINS = 150
+#: A parameter panel's y range leaves out the first START_FRACTION of its rows when they
+#: reach beyond the rest of the run by more than OUTLIER_SPANS of the rest's range (DEP's
+#: normmot is 1.5e12 at step 0, then about 1).
+START_FRACTION = 0.01
+OUTLIER_SPANS = 2.0
+#: Most legend entries a column of an outside legend holds.
+LEGEND_ROWS = 12
 #: zlib level of the PNG files (1 fastest, 9 smallest).
 PNG_COMPRESSION = 1
 #: Agg draws long, dense paths in pieces of this many segments: one long zigzag path (a
@@ -95,14 +116,20 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     speed = joint_speed(x, speed_scale(run_dir, log_every)) if snake else None
     onset = motion_onset_step(steps, speed, log_every) if snake else None
 
-    written = [_sensors_motors(out_dir, p, steps, x, y)]
+    if onset is None:
+        onset = _metrics_onset(run_dir, p)
+    sensors, motors = (
+        _names(first, "sensor_names", "x", ns),
+        _names(first, "channel_names", "y", nm),
+    )
+    written = [_sensors_motors(out_dir, p, steps, x, y, sensors, motors, onset)]
     par = read_columns(run_dir, "params") if has_stream(run_dir, "params") else None
     if par is not None:
         written.append(_parameters(out_dir, p, par))
     if par is not None and set(_param_columns(p, ns, nm)) <= set(par):
         C, A = agent_matrix(par, p, "C", nm, ns), agent_matrix(par, p, "A", ns, nm)
-        written.append(_figure6(out_dir, p, par["step"], C, A, onset))
-        written.append(_figure7(out_dir, p, par["step"], C, A, meta))
+        written.append(_figure6(out_dir, p, par["step"], C, A, onset, sensors, motors))
+        written.append(_figure7(out_dir, p, par["step"], C, A, meta, sensors, motors))
     if snake and track_agents:
         written.append(_figure8(out_dir, p, steps, sig, track_agents))
     from homeokinesis.analysis.metrics import _entry
@@ -113,32 +140,209 @@ def make_plots(run_dir: str | Path) -> list[Path]:
     return written
 
 
+def _names(agent: dict, key: str, symbol: str, n: int) -> list[str]:
+    """The agent's ``n`` channel names from meta.json (``sensor_names``, ``channel_names``),
+    else ``x₀``, ``x₁``, ... (``symbol`` with subscripts)."""
+    names = agent.get(key)
+    if isinstance(names, list) and len(names) == n:
+        return [str(v) for v in names]
+    return [_sub(symbol, i) for i in range(n)]
+
+
+def _metrics_onset(run_dir: Path, p: str) -> int | None:
+    """The onset step metrics.json gives the agent ``p`` (``motion_onset_step``, or any
+    ``*onset_step`` such as the stamper's ``oscillation_onset_step``), if any."""
+    try:
+        metrics = json.loads((run_dir / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+    agent = (metrics.get("agents") or {}).get(p, metrics)
+    if not isinstance(agent, dict):
+        return None
+    keys = ["motion_onset_step", *sorted(k for k in agent if k.endswith("onset_step"))]
+    for k in keys:
+        v = agent.get(k)
+        if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v):
+            return int(v)
+    return None
+
+
 _PARAM = re.compile(r"(?P<name>.+?)(?P<i>\d+)(?:_(?P<j>\d+))?")
 
 
 def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     """Every matrix and vector the controller logged (its params(), whatever the rule),
-    one panel each, every entry over the run."""
-    groups: dict[str, list[str]] = {}
+    one panel each: each entry's mean per bin (a matrix's diagonal in colour, the rest
+    grey), for a vector the band from its smallest to its largest entry per bin, and a y
+    range that leaves out a start-up outlier (see :func:`_robust_limits`)."""
+    groups: dict[str, list[tuple[str, int, int | None]]] = {}
     for col in par:
         if col.startswith(f"{p}/") and (m := _PARAM.fullmatch(col[len(p) + 1 :])):
-            groups.setdefault(m.group("name"), []).append(col)
+            j = m.group("j")
+            groups.setdefault(m.group("name"), []).append(
+                (col, int(m.group("i")), None if j is None else int(j))
+            )
     ps = par["step"]
     ncols = 2
     nrows = max(1, math.ceil(len(groups) / ncols))
-    fig = _new(nrows, ncols, (12, 2.6 * nrows + 0.6), top=1 - 0.5 / (2.6 * nrows + 0.6))
+    height = 3.3 * nrows + 0.8
+    fig = _new(
+        nrows,
+        ncols,
+        (14, height),
+        top=1 - 0.75 / height,
+        bottom=0.55 / height,
+        left=0.065,
+        right=0.9,
+        wspace=0.42,
+        hspace=0.75,
+    )
     axes = fig.axes
     for ax, (name, cols) in zip(axes, groups.items()):
-        k = _stride(len(ps), MAX_POINTS // max(1, len(cols)) or 1)
-        for c in cols:
-            ax.plot(ps[::k], par[c][::k], lw=0.6)
-        ax.set_title(f"{name} ({len(cols)} entries)", fontsize=9)
-        ax.set_xlabel("step", fontsize=8)
-        ax.tick_params(labelsize=7)
+        values = np.column_stack([par[c] for c, _, _ in cols]).astype(np.float64)
+        t, mean = _bin_reduce(ps, values, np.nanmean)
+        _, lo = _bin_reduce(ps, values.min(axis=1, initial=np.inf, where=np.isfinite(values)))
+        _, hi = _bin_reduce(
+            ps, values.max(axis=1, initial=-np.inf, where=np.isfinite(values)), np.nanmax
+        )
+        lims, note = _robust_limits(ps, values)
+        ok = np.isfinite(lo) & np.isfinite(hi)
+        matrix = any(j is not None for _, _, j in cols)
+        handles = []
+        # a vector's band shows what its means per bin hide (h following the motors in
+        # DEP); a matrix's would only fill the space between its diagonal and the rest
+        if not matrix and "constant" not in note:
+            ax.fill_between(t[ok], lo[ok], hi[ok], color="0.86", lw=0)
+            handles.append(Patch(color="0.86", label="range per bin"))
+        for k, (_c, i, j) in enumerate(cols):
+            if matrix and i != j:
+                ax.plot(t, mean[:, k], color="0.55", lw=0.5, alpha=0.7)
+            else:
+                colour = _colour(i if matrix else k, len(cols) if not matrix else 10)
+                label = _sub(name, i, j) if matrix else _sub(name, i)
+                handles += ax.plot(t, mean[:, k], color=colour, lw=0.9, label=label)
+        if matrix:
+            handles.append(Line2D([], [], color="0.55", lw=0.8, label="off-diagonal"))
+        if lims is not None:
+            ax.set_ylim(*lims)
+        title = f"{name} ({len(cols)} entries)"
+        ax.set_title(f"{title}\n{note}" if note else title, fontsize=10)
+        ax.set_xlabel("control step", fontsize=9)
+        ax.set_ylabel(f"{name} entries", fontsize=9)
+        ax.tick_params(labelsize=8)
+        if len(handles) <= 2 * LEGEND_ROWS:
+            _legend_right(ax, handles, fontsize=8)
     for ax in axes[len(groups) :]:
         ax.set_visible(False)
-    fig.suptitle(f"{p}: the controller's parameters (params())", fontsize=10)
+    fig.suptitle(
+        f"{p}: the controller's parameters (params()), mean per bin of "
+        f"{_bin_steps(ps)} control steps",
+        fontsize=11,
+    )
     return _save(fig, out_dir / "parameters.png")
+
+
+def _bin_steps(t: np.ndarray, bins: int = ENVELOPE_BINS) -> int:
+    """Control steps per bin of :func:`_bin_reduce` into ``bins`` over the steps ``t``."""
+    if len(t) < 2:
+        return 1
+    k = math.ceil(len(t) / bins)
+    return max(1, round(float(t[-1] - t[0]) / (len(t) - 1) * k))
+
+
+def _bin_reduce(t: np.ndarray, v: np.ndarray, fn=np.nanmin, bins: int = ENVELOPE_BINS):
+    """``fn`` (np.nanmin, np.nanmax, np.nanmean) of each bin of consecutive rows of ``v``,
+    (T,) or (T, k), at the bin's first step; at most ``bins`` bins, the rows themselves
+    where there are fewer. A bin of only non-finite values gives NaN.
+
+    Returns:
+        (t of each bin (B,), the reduced values (B,) or (B, k)).
+    """
+    n = len(v)
+    if n <= bins:
+        return t, np.where(np.isfinite(v), v, np.nan)
+    k = math.ceil(n / bins)
+    nb = math.ceil(n / k)
+    v = np.where(np.isfinite(v), v, np.nan)
+    pad = np.full((nb * k - n, *v.shape[1:]), np.nan)
+    blocks = np.concatenate((v, pad)).reshape(nb, k, *v.shape[1:])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN bin is NaN: fine
+        return t[::k], fn(blocks, axis=1)
+
+
+def _robust_limits(t: np.ndarray, v: np.ndarray) -> tuple[tuple[float, float] | None, str]:
+    """A y range for the values ``v`` (T, k) over steps ``t`` and a note for the panel.
+
+    The range spans every finite value, with a 5% margin, unless the first
+    START_FRACTION of the rows reaches beyond the rest by more than OUTLIER_SPANS of the
+    rest's range: then it spans the rest, and the note gives the largest value left out
+    and its step. A constant panel gets a range around its value and says so.
+    """
+    finite = np.isfinite(v)
+    if not finite.any():
+        return None, "no finite value"
+    head = max(1, math.ceil(len(v) * START_FRACTION)) if len(v) > 10 else 0
+    rest = v[head:][finite[head:]]
+    allv = v[finite]
+    lo, hi = float(allv.min()), float(allv.max())
+    note = ""
+    if rest.size:
+        rlo, rhi = float(rest.min()), float(rest.max())
+        span = max(rhi - rlo, 1e-12 * max(abs(rlo), abs(rhi), 1.0))
+        if lo < rlo - OUTLIER_SPANS * span or hi > rhi + OUTLIER_SPANS * span:
+            headv = np.where(finite[:head], v[:head], 0.0)
+            row, col = np.unravel_index(np.argmax(np.abs(headv)), headv.shape)
+            note = f"off scale: {v[row, col]:.3g} at step {int(t[row])}"
+            lo, hi = rlo, rhi
+    if hi == lo:
+        pad = max(abs(lo) * 0.1, 0.05)
+        every = "every entry" if v.shape[1] > 1 else "the entry"
+        const = f"{every} {lo:.4g} throughout" if np.ptp(allv) == 0 else ""
+        return (lo - pad, hi + pad), "; ".join(x for x in (note, const) if x)
+    if np.all(np.ptp(np.where(finite, v, v[0]), axis=0) == 0):
+        note = "; ".join(x for x in (note, "every entry constant") if x)
+    margin = 0.05 * (hi - lo)
+    return (lo - margin, hi + margin), note
+
+
+def _colour(i: int, n: int) -> str | tuple:
+    """Channel ``i`` of ``n``: Matplotlib's ten default colours, a colour map for more."""
+    if n <= 10:
+        return f"C{i % 10}"
+    from matplotlib import colormaps
+
+    return colormaps["turbo"](0.05 + 0.9 * i / max(1, n - 1))
+
+
+def _legend_right(ax, handles, **kwargs) -> None:
+    """A legend just right of ``ax``, outside the data, LEGEND_ROWS entries a column."""
+    ncols = max(1, math.ceil(len(handles) / LEGEND_ROWS))
+    kwargs.setdefault("fontsize", "small")
+    ax.legend(
+        handles=handles,
+        loc="upper left",
+        bbox_to_anchor=(1.01, 1.0),
+        borderaxespad=0.0,
+        ncols=ncols,
+        handlelength=1.2,
+        columnspacing=0.8,
+        **kwargs,
+    )
+
+
+def _legend_below(ax, ncols: int, **kwargs) -> None:
+    """A legend under ``ax`` (below its x label), outside the data."""
+    kwargs.setdefault("fontsize", "small")
+    ax.legend(
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.2),
+        borderaxespad=0.0,
+        ncols=max(1, ncols),
+        handlelength=1.2,
+        columnspacing=0.9,
+        **kwargs,
+    )
 
 
 def _param_columns(p: str, ns: int, nm: int) -> list[str]:
@@ -151,7 +355,7 @@ def _new(nrows: int, ncols: int, size: tuple[float, float], **margins: float) ->
     fig = Figure(figsize=size, dpi=DPI)
     FigureCanvasAgg(fig)
     grid = {"left": 0.08, "right": 0.98, "bottom": 0.12, "top": 0.86, "wspace": 0.22}
-    grid.update(hspace=0.45, **margins)
+    grid.update({"hspace": 0.45, **margins})
     fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=grid)
     # at most 5 tick intervals along x and 4 along y (Matplotlib's default steps, so still
     # round numbers): ticks are most of the drawing time (see the README's Speed section)
@@ -220,67 +424,171 @@ def _series(ax, t: np.ndarray, v: np.ndarray, color: str, *, label: str, lw: flo
     return Line2D([], [], color=color, lw=lw, label=label)
 
 
-def _sensors_motors(out_dir: Path, p: str, steps, x, y) -> Path:
-    fig = _new(2, 1, (10, 6), bottom=0.09, top=0.94)
-    top, bottom = fig.axes
-    for ax, v, name in ((top, x, "x"), (bottom, y, "y")):
-        handles = [
-            _series(ax, steps, v[:, i], f"C{i}", label=_sub(name, i)) for i in range(v.shape[1])
-        ]
-        ncols = min(6, max(1, len(handles)))
-        ax.legend(handles=handles, loc="upper right", fontsize="small", ncols=ncols)
-    top.set(title=f"{p}: sensors", ylabel="sensor value (robot units)")
-    bottom.set(title=f"{p}: motors", xlabel="control step", ylabel="motor value, in [-1, 1]")
+def windows(steps: np.ndarray, onset: int | None, width: int = WINDOW_STEPS):
+    """The three windows of sensors_motors.png over the logged ``steps`` (T,):
+    ``[(label, first step, end step)]`` for early, onset and late, each ``width`` control
+    steps (the whole run, once, where it is shorter than three windows)."""
+    if not len(steps):
+        return []
+    first, last = int(steps[0]), int(steps[-1]) + 1
+    if last - first <= 3 * width:
+        return [("whole run", first, last)]
+    early, late = "early", "late"
+    mid, label = (first + last) // 2, "middle (no onset found)"
+    if onset is not None and first <= onset < last:
+        if onset < first + width:  # the early window shows it: the middle one is free
+            early, label = f"early (onset at step {onset})", "middle"
+        elif onset >= last - width:
+            late, label = f"late (onset at step {onset})", "middle"
+        else:
+            mid, label = onset, f"onset (step {onset})"
+    a = min(max(first + width, mid - width // 2), last - 2 * width)
+    return [(early, first, first + width), (label, a, a + width), (late, last - width, last)]
+
+
+def _sensors_motors(
+    out_dir: Path,
+    p: str,
+    steps: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    sensors: list[str],
+    motors: list[str],
+    onset: int | None,
+) -> Path:
+    """Sensors ``x`` (T, ns) and motors ``y`` (T, nm): a row each of short windows at full
+    resolution (:func:`windows`), then a row each of every channel's min and max per bin
+    over the whole run, the windows shaded; legends right of the rows, with the channel
+    names of meta.json."""
+    wins = windows(steps, onset)
+    nw = max(1, len(wins))
+    n_legend_cols = max(math.ceil(len(sensors) / LEGEND_ROWS), math.ceil(len(motors) / LEGEND_ROWS))
+    width = 13 + 1.3 * n_legend_cols
+    fig = Figure(figsize=(width, 11), dpi=DPI)
+    FigureCanvasAgg(fig)
+    right = 1 - (0.25 + 1.3 * n_legend_cols) / width
+    grid = fig.add_gridspec(
+        4, nw, left=0.6 / width, right=right, bottom=0.06, top=0.92, hspace=0.55, wspace=0.08
+    )
+    kinds = (
+        ("sensors", x, sensors, "sensor value (robot units)"),
+        ("motors", y, motors, "motor value, in [-1, 1]"),
+    )
+    for row, (what, v, names, ylabel) in enumerate(kinds):
+        colours = [_colour(i, len(names)) for i in range(len(names))]
+        first_ax = None
+        for k, (label, a, b) in enumerate(wins):
+            ax = fig.add_subplot(grid[row, k], sharey=first_ax)
+            first_ax = first_ax or ax
+            rows = slice(*np.searchsorted(steps, (a, b)))
+            for i in range(v.shape[1]):
+                ax.plot(steps[rows], v[rows, i], color=colours[i], lw=0.8, label=names[i])
+            ax.set_title(f"{what}, {label}: steps {a}-{b - 1}", fontsize=10)
+            ax.set_xlim(a, b - 1)
+            # no tick at the window's ends, where the next window's first label would touch
+            ax.xaxis.set_major_locator(MaxNLocator(nbins=4, prune="both"))
+            if k == 0:
+                ax.set_ylabel(ylabel, fontsize=9)
+            else:
+                ax.tick_params(labelleft=False)
+            ax.tick_params(labelsize=8)
+            ax.set_xlabel("control step", fontsize=9)
+            if k == nw - 1:
+                _legend_right(ax, ax.lines[:], fontsize=8, title=what, title_fontsize=8)
+        ax = fig.add_subplot(grid[2 + row, :])
+        t, lo = _bin_reduce(steps, v, np.nanmin, RUN_BINS)
+        _, hi = _bin_reduce(steps, v, np.nanmax, RUN_BINS)
+        for i in range(v.shape[1]):
+            ax.plot(t, hi[:, i], color=colours[i], lw=0.7)
+            ax.plot(t, lo[:, i], color=colours[i], lw=0.7)
+        for _label, a, b in wins if len(wins) > 1 else ():
+            ax.axvspan(a, b, color="0.6", alpha=0.3, lw=0)
+        ax.set_title(
+            f"{p}: {what} over the whole run, each channel's min and max per "
+            f"{_bin_steps(steps, RUN_BINS)} steps"
+            + (" (shaded: the three windows above)" if len(wins) > 1 else ""),
+            fontsize=10,
+        )
+        ax.set_ylabel(ylabel, fontsize=9)
+        ax.set_xlabel("control step", fontsize=9)
+        ax.tick_params(labelsize=8)
+        ax.locator_params(axis="x", nbins=8)
+        ax.locator_params(axis="y", nbins=4)
+        if len(steps):
+            ax.set_xlim(steps[0], steps[-1])
+    fig.suptitle(f"{p}: sensors and motors", fontsize=12)
     return _save(fig, out_dir / "sensors_motors.png")
 
 
-def _figure6(out_dir: Path, p: str, ps, C, A, onset) -> Path:
+def _figure6(out_dir: Path, p: str, ps, C, A, onset, sensors, motors) -> Path:
     end = FIG6_STEPS if onset is None else max(FIG6_STEPS, onset + FIG6_AFTER_ONSET)
     end = min(end, FIG6_MAX_STEPS)
     rows = ps < ps[0] + end if len(ps) else ps.astype(bool)
     t = ps[rows]
-    fig = _new(1, 2, (11, 4))
+    fig = _new(1, 2, (12, 4.6), bottom=0.29, top=0.84)
     left, right = fig.axes
     for i in range(A.shape[1]):
-        left.plot(t, A[rows, i, 0], lw=0.8, label=_sub("A", i, 0))
+        left.plot(t, A[rows, i, 0], lw=0.8, color=_colour(i, A.shape[1]), label=_sub("A", i, 0))
     for j in range(C.shape[2]):
-        right.plot(t, C[rows, 0, j], lw=0.8, label=_sub("C", 0, j))
-    left.set(title=f"{p}: world model, column of motor 0", ylabel="Aᵢ,₀ (dimensionless)")
-    right.set(title=f"{p}: controller, row of motor 0", ylabel="C₀,ⱼ (dimensionless)")
+        right.plot(t, C[rows, 0, j], lw=0.8, color=_colour(j, C.shape[2]), label=_sub("C", 0, j))
+    left.set(
+        title=f"{p}: world model, column of motor 0 ({motors[0]})",
+        ylabel="Aᵢ,₀ (dimensionless)",
+    )
+    right.set(title=f"{p}: controller, row of motor 0 ({motors[0]})", ylabel="C₀,ⱼ (dimensionless)")
     for ax in fig.axes:
         if onset is not None:
             ax.axvline(onset, color="grey", ls=":", lw=1, label=f"motion onset ({onset})")
         ax.set_xlabel("control step")
-        ax.legend(loc="upper left", fontsize="small")
+    _legend_below(left, min(6, A.shape[1] + 1))
+    _legend_below(right, min(6, C.shape[2] + 1))
+    fig.text(
+        0.5,
+        0.015,
+        "i, j: sensors " + ", ".join(f"{i} {n}" for i, n in enumerate(sensors[:12])),
+        ha="center",
+        fontsize=8,
+        color="0.3",
+    )
     fig.suptitle("Fig. 6: parameters of joint 0 in the initial phase")
     return _save(fig, out_dir / "figure6.png")
 
 
-def _figure7(out_dir: Path, p: str, ps, C, A, meta) -> Path:
+def _figure7(out_dir: Path, p: str, ps, C, A, meta, sensors, motors) -> Path:
     joints = sorted({min(j, C.shape[1] - 1) for j in (1, 2)})
     rows = ps >= ps[-1] - FIG7_STEPS if len(ps) else ps.astype(bool)
     every = max(1, FIG7_EVERY // int(meta.get("param_log_every", 1) or 1))
     idx = np.flatnonzero(rows)[::every]
     t = ps[idx]
-    fig = _new(len(joints), 2, (11, 3.5 * len(joints)), top=0.9, bottom=0.08)
+    height = 3.9 * len(joints) + 0.6
+    fig = _new(
+        len(joints), 2, (12, height), top=1 - 0.75 / height, bottom=0.95 / height, hspace=0.62
+    )
     axes = np.array(fig.axes).reshape(len(joints), 2)
     for (left, right), i in zip(axes, joints):
         a_row = min(i, A.shape[1] - 1)
         for j in range(A.shape[2]):
-            left.plot(t, A[idx, a_row, j], lw=0.8, label=_sub("A", a_row, j))
+            left.plot(
+                t, A[idx, a_row, j], lw=0.8, color=_colour(j, A.shape[2]), label=_sub("A", a_row, j)
+            )
         for j in range(C.shape[2]):
-            right.plot(t, C[idx, i, j], lw=0.8, label=_sub("C", i, j))
-        left.set(title=f"{p}: world model, row of joint {a_row}", ylabel="Aᵢⱼ (dimensionless)")
-        right.set(title=f"{p}: controller, row of joint {i}", ylabel="Cᵢⱼ (dimensionless)")
+            right.plot(t, C[idx, i, j], lw=0.8, color=_colour(j, C.shape[2]), label=_sub("C", i, j))
+        left.set(
+            title=f"{p}: world model, row of sensor {a_row} ({sensors[a_row]})",
+            ylabel="Aᵢⱼ (dimensionless)",
+        )
+        right.set(
+            title=f"{p}: controller, row of motor {i} ({motors[i]})", ylabel="Cᵢⱼ (dimensionless)"
+        )
         for ax in (left, right):
             ax.set_xlabel("control step")
-            ax.legend(loc="upper right", fontsize="small", ncols=2)
+            _legend_below(ax, min(6, len(ax.lines)))
     fig.suptitle(f"Fig. 7: parameters late in the run (every {FIG7_EVERY}th step)")
     return _save(fig, out_dir / "figure7.png")
 
 
 def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path:
-    fig = _new(1, 2, (12, 5))
+    fig = _new(1, 2, (12, 5.6), bottom=0.25, top=0.87)
     left, right = fig.axes
     s = slice(None, None, _stride(len(steps)))
     for q in track_agents:
@@ -294,7 +602,7 @@ def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path
         aspect="equal",
         adjustable="datalim",
     )
-    left.legend(loc="upper left", fontsize="small")
+    _legend_below(left, min(4, 2 * len(track_agents)))
 
     last = int(steps[-1])
     start = (
@@ -311,6 +619,6 @@ def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path
         xlabel="control step",
         ylabel="altitude (m)",
     )
-    right.legend(loc="upper right", fontsize="small")
+    _legend_below(right, 3)
     fig.suptitle("Fig. 8: motion of the snake")
     return _save(fig, out_dir / "figure8.png")

@@ -72,7 +72,9 @@ pre{background:#f4f6f8;padding:.6em;overflow:auto;max-height:30em}
 figure{margin:1em 0}figure img{max-width:100%;height:auto;border:1px solid #e3e7eb}
 figcaption{font-size:.85em;color:#556}video{max-width:100%;background:#000}
 .grid{display:flex;flex-wrap:wrap;gap:0 2.2em;align-items:flex-start}
-.note{color:#665}.muted{color:#889}details{margin:.5em 0}summary{cursor:pointer}
+.note{color:#665}.alarm,td.alarm{color:#b3141b;font-weight:600}
+table.mini{margin:0;font-size:.92em}table.mini th,table.mini td{padding:.05em .4em}
+table.mini th{font-weight:500}.muted{color:#889}details{margin:.5em 0}summary{cursor:pointer}
 """
 
 
@@ -220,11 +222,57 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _value_cell(value: Any) -> _Cell:
+def _value_cell(value: Any, names: Iterable[Iterable[str]] = (), *, alarm: bool = False) -> _Cell:
+    """A metric's cell: a number (full precision on hover), or a list as a small table:
+    a list of records (``[{"step": 10000, "area": 72.9}, ...]``) a row each, a list of
+    numbers headed by the channel names in ``names`` of its length (else by index)."""
+    red = " alarm" if alarm else ""
+    if isinstance(value, list) and value and len(value) <= MAX_LIST_ITEMS:
+        if all(isinstance(v, dict) for v in value):
+            keys = list(dict.fromkeys(k for r in value for k in r))
+            rows = [[_scalar_html(r.get(k)) for k in keys] for r in value]
+            return _Cell(_mini_table(keys, rows), "list" + red)
+        if all(_is_number(v) or v is None for v in value):
+            head = next((list(n) for n in names if len(list(n)) == len(value)), None)
+            head = head or [str(i) for i in range(len(value))]
+            return _Cell(_mini_table(head, [[_scalar_html(v) for v in value]]), "list" + red)
+    cls = "num" if _is_number(value) or value is None else ""
+    return _Cell(_scalar_html(value), (cls + red).strip())
+
+
+def _scalar_html(value: Any) -> str:
     text = _e(fmt(value))
     if isinstance(value, float):
         text = f'<span title="{_e(repr(value))}">{text}</span>'
-    return _Cell(text, "num" if _is_number(value) or value is None else "")
+    return text
+
+
+def _mini_table(head: list[str], rows: list[list[str]]) -> str:
+    """A small table inside a cell: ``head`` names, ``rows`` of cell HTML."""
+    th = "".join(f"<th>{_e(h)}</th>" for h in head)
+    body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in r) + "</tr>" for r in rows)
+    return f'<table class="mini"><tr>{th}</tr>{body}</table>'
+
+
+#: Metrics whose value says something went wrong, with the test and what it means; the
+#: report shows such a value in red, and the sentence above the metrics.
+ALARMS: dict[str, tuple[Any, str]] = {
+    "mujoco_resets": (
+        lambda v: v > 0,
+        "MuJoCo reset the simulation (an unstable state); the motion after a reset is "
+        "not the controller's alone",
+    ),
+    "chatter_fraction": (
+        lambda v: v > 0,
+        "motors chatter (switch between their limits from step to step)",
+    ),
+}
+
+
+def _alarm(name: str, value: Any) -> bool:
+    """Whether the metric ``name`` (dotted, without an agent prefix) is an alarm's."""
+    test = ALARMS.get(name.rsplit(".", 1)[-1])
+    return test is not None and _is_number(value) and math.isfinite(value) and test[0](value)
 
 
 def _def_cell(name: str) -> _Cell:
@@ -304,8 +352,8 @@ def run_title(config: dict, meta: dict) -> str:
     scenario = config.get("scenario") or meta.get("scenario") or "run"
     seed = config.get("seed", meta.get("seed"))
     robots = [f"{a.get('prefix')} ({a.get('robot')})" for a in meta.get("agents") or []]
-    if not robots and config.get("robot"):
-        robots = [str(config["robot"])]
+    if not robots and _body(config)[1]:
+        robots = [str(_body(config)[1])]
     rule = (config.get("controller") or {}).get("rule")
     parts = [str(scenario), f"seed {seed}" if seed is not None else None, ", ".join(robots)]
     parts.append(f"rule {rule}" if rule else None)
@@ -320,17 +368,19 @@ def _settings_html(config: dict | None, config_text: str | None) -> str:
     world = config.get("world") or {}
     if "timestep" in world:
         rows.append(("world.timestep", _exact(world["timestep"]), "s, physics step"))
-    rows.insert(0, ("robot", _exact(config.get("robot", "")), ""))
+    body, robot = _body(config)
+    rows.insert(0, ("robot", _exact(robot or ""), "body.robot"))
     out.append(
         "<div><h3>Run</h3>" + _table(("setting", "value", "unit / meaning"), rows) + "</div>"
     )
-    robot = config.get("robot")
-    for section, title in (
-        ("controller", f"Controller ({(config.get('controller') or {}).get('rule', '')})"),
-        (robot, f"Body ({robot})"),
-        ("wiring", "Wiring (noise)"),
+    for values, title in (
+        (
+            config.get("controller"),
+            f"Controller ({(config.get('controller') or {}).get('rule', '')})",
+        ),
+        ({k: v for k, v in body.items() if k != "robot"}, f"Body ({robot})"),
+        (config.get("wiring"), "Wiring (noise)"),
     ):
-        values = config.get(section) if section else None
         if isinstance(values, dict) and values:
             flat = [(k, _exact(v)) for k, v in flatten(values)]
             out.append(f"<div><h3>{_e(title)}</h3>" + _table(("setting", "value"), flat) + "</div>")
@@ -349,6 +399,17 @@ def _settings_html(config: dict | None, config_text: str | None) -> str:
         out.append("<details><summary>config.toml in full</summary>")
         out.append(f"<pre>{_e(config_text)}</pre></details>")
     return "".join(out)
+
+
+def _body(config: dict) -> tuple[dict, str | None]:
+    """The body's settings and the robot's name: ``[body]`` with its ``robot`` key (the
+    config of today), or an older config's top-level ``robot`` and its ``[ROBOT]`` table."""
+    body = config.get("body")
+    if isinstance(body, dict) and body:
+        return body, body.get("robot")
+    robot = config.get("robot")
+    old = config.get(robot) if isinstance(robot, str) else None
+    return (old if isinstance(old, dict) else {}), robot
 
 
 def _records_table(records: list[dict]) -> str:
@@ -399,7 +460,24 @@ def _provenance_html(meta: dict | None) -> str:
     return "".join(out)
 
 
-def _metrics_html(metrics: dict | None) -> str:
+def _hints(metrics: dict) -> list[tuple[str, str]]:
+    """(where, text) of every hint line in metrics.json: a ``hints`` entry (a string or a
+    list of strings) at the top level or in an agent's metrics."""
+    found: list[tuple[str, str]] = []
+
+    def add(where: str, value: Any) -> None:
+        lines = [value] if isinstance(value, str) else value if isinstance(value, list) else []
+        found.extend((where, str(line)) for line in lines if line)
+
+    add("", metrics.get("hints"))
+    agents = metrics.get("agents") or {}
+    for prefix, m in agents.items():
+        if isinstance(m, dict):
+            add(prefix if len(agents) > 1 else "", m.get("hints"))
+    return list(dict.fromkeys(found))  # the top level repeats the first agent's
+
+
+def _metrics_html(metrics: dict | None, meta: dict | None = None) -> str:
     if metrics is None:
         return (
             '<p class="note">metrics.json not found (an interrupted run?): '
@@ -407,15 +485,33 @@ def _metrics_html(metrics: dict | None) -> str:
         )
     sec = metric_sections(metrics)
     out = []
-    agents = sec["agents"]
+    agents = {p: {n: v for n, v in m.items() if n != "hints"} for p, m in sec["agents"].items()}
+    warnings = [
+        (f"{p}: " if len(agents) > 1 else "", n, v)
+        for p, m in agents.items()
+        for n, v in m.items()
+        if _alarm(n, v)
+    ]
+    warnings += [("", n, v) for n, v in sec["other"].items() if _alarm(n, v)]
+    for where, name, value in warnings:
+        why = ALARMS[name.rsplit(".", 1)[-1]][1]
+        out.append(f'<p class="alarm">{_e(where)}<code>{_e(name)}</code> = {_e(fmt(value))}: ')
+        out.append(f"{_e(why)}.</p>")
+    for where, line in _hints(metrics):
+        out.append(f'<p class="alarm">{_e(where + ": " if where else "")}{_e(line)}</p>')
+    channels = _channel_names(meta or {})
     if agents:
-        out.append(_wide_table("metric", agents, lambda n: n))
+        out.append(_wide_table("metric", agents, lambda n: n, channels))
     if sec["entanglement"]:
         out.append("<h3>Entanglement (agent pairs)</h3>")
         out.append(_wide_table("metric", sec["entanglement"], lambda n: f"entanglement.*.{n}"))
     for key, title in (("run", "Run"), ("other", "Other entries")):
         if sec[key]:
-            rows = [(n, _value_cell(v), _def_cell(n)) for n, v in sec[key].items()]
+            rows = [
+                (n, _value_cell(v, alarm=_alarm(n, v)), _def_cell(n))
+                for n, v in sec[key].items()
+                if n != "hints"
+            ]
             out.append(f"<h3>{title}</h3>" + _table(("name", "value", "definition"), rows))
     if sec["thresholds"]:
         rows = [(n, _value_cell(v), _def_cell(n)) for n, v in sec["thresholds"].items()]
@@ -428,21 +524,72 @@ def _metrics_html(metrics: dict | None) -> str:
     return "".join(out)
 
 
-def _wide_table(label: str, columns: dict[str, dict[str, Any]], doc_name) -> str:
-    """Rows of metric names (in order of first appearance), a value column per key."""
+def _channel_names(meta: dict) -> dict[str, list[list[str]]]:
+    """Each agent's channel names, motors' first, then sensors' (meta.json's), by prefix;
+    also under ``agent`` for the first agent (the key of a metrics.json without agents)."""
+    out: dict[str, list[list[str]]] = {}
+    for a in meta.get("agents") or []:
+        names = [a.get("channel_names"), a.get("sensor_names")]
+        out[str(a.get("prefix"))] = [list(map(str, n)) for n in names if isinstance(n, list)]
+    if out:
+        out.setdefault("agent", next(iter(out.values())))
+    return out
+
+
+def _wide_table(
+    label: str,
+    columns: dict[str, dict[str, Any]],
+    doc_name,
+    channels: dict[str, list[list[str]]] | None = None,
+) -> str:
+    """Rows of metric names (in order of first appearance), a value column per key; a list
+    value as a small table headed by that key's channel names (``channels``) of its length."""
     names = list(dict.fromkeys(n for m in columns.values() for n in m))
     head = [label, *columns, "definition"]
     rows = []
+    channels = channels or {}
     for n in names:
-        cells = [_value_cell(m[n]) if n in m else _Cell("", "") for m in columns.values()]
+        cells = [
+            _value_cell(m[n], channels.get(key, ()), alarm=_alarm(n, m[n]))
+            if n in m
+            else _Cell("", "")
+            for key, m in columns.items()
+        ]
         rows.append([_Html(f"<code>{_e(n)}</code>"), *cells, _def_cell(doc_name(n))])
     return _table(head, rows, "metrics")
+
+
+#: What each figure of plots/ shows (analysis/plots.py and the robots' own plots draw
+#: them), in the order the report shows them; any other PNG comes after, by name.
+FIGURE_CAPTIONS = {
+    "sensors_motors": "Sensors (top rows) and motors: three short windows at full "
+    "resolution (early: the first steps; onset: around the motion onset, or the middle of "
+    "the run where no onset is found; late: the last steps), and below, every channel's "
+    "minimum and maximum per bin over the whole run, the windows shaded.",
+    "parameters": "Every matrix and vector the controller logs, one panel each: matrices' "
+    "diagonal entries in colour, the others grey; each line the mean per bin of one entry; "
+    "a vector's band spans its entries' values per bin. The y range leaves out a start-up "
+    "outlier (its value is printed in the panel's title).",
+    "figure6": "Paper Fig. 6: the world model's column and the controller's row of motor 0 "
+    "in the initial phase, the motion onset marked.",
+    "figure7": "Paper Fig. 7: rows of joints 1 and 2 of A and C late in the run.",
+    "figure8": "Paper Fig. 8: the path of the centre on the floor, and the segments' "
+    "highest and lowest altitudes over a window (jumps above the dashed line).",
+    "figure2": "Paper Fig. 2 (stamper): sensors and controller from a low initialisation.",
+    "figure3": "Paper Fig. 3 (stamper): the pole moved into a corner and out again.",
+}
 
 
 def _figures_html(run_dir: Path) -> str:
     plots = sorted((run_dir / "plots").glob("*.png")) if (run_dir / "plots").is_dir() else []
     if not plots:
-        return '<p class="note">No figures in plots/.</p>'
+        return (
+            '<p class="note">No figures in plots/: <code>homeokinesis plot '
+            f"{_e(run_dir)}</code> draws them (a sweep's runs have none when it ran with "
+            "<code>--no-plots</code>).</p>"
+        )
+    order = list(FIGURE_CAPTIONS)
+    plots.sort(key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.name))
     out = []
     for path in plots:
         data = path.read_bytes()
@@ -450,8 +597,10 @@ def _figures_html(run_dir: Path) -> str:
         if png_size(data) is None:
             out.append(f'<p class="note">{_link(rel)} is not a PNG file.</p>')
             continue
+        caption = FIGURE_CAPTIONS.get(path.stem)
         out.append(f'<figure id="fig-{_e(path.stem)}">{_img(data, path.name)}')
-        out.append(f"<figcaption>{_link(rel)}</figcaption></figure>")
+        text = f" {_e(caption)}" if caption else ""
+        out.append(f"<figcaption>{_link(rel)}{text}</figcaption></figure>")
     return "".join(out)
 
 
@@ -516,7 +665,7 @@ def render_report(run_dir: str | Path) -> str:
     sections = [
         ("settings", "Settings", _settings_html(config, config_text)),
         ("provenance", "Provenance", _provenance_html(meta)),
-        ("metrics", "Metrics", _metrics_html(metrics)),
+        ("metrics", "Metrics", _metrics_html(metrics, meta)),
         ("figures", "Figures", _figures_html(run_dir)),
     ]
     if videos:
@@ -652,6 +801,28 @@ def _mean_sd(values: list[Any]) -> tuple[float | None, float | None]:
     return mean, sd
 
 
+def _grid_table(runs: list[SweepRun], shown: list[str], metrics: list[str]) -> str:
+    """A row per grid point (the values of the settings ``shown``, in the runs' order):
+    its number of runs, and each metric's ``mean ± sd`` over them (``(k/n)`` where only k
+    of its n runs have the metric)."""
+    groups: dict[tuple, list[SweepRun]] = {}
+    for r in runs:
+        groups.setdefault(tuple(_exact(r.settings.get(s)) for s in shown), []).append(r)
+    rows = []
+    for values, group in groups.items():
+        row: list[Any] = [*values, _Cell(str(len(group)), "num")]
+        for m in metrics:
+            got = [r.metrics.get(m) for r in group]
+            mean, sd = _mean_sd(got)
+            n = sum(_is_number(v) and math.isfinite(v) for v in got)
+            text = "-" if mean is None else fmt(mean) + (f" ± {fmt(sd)}" if sd is not None else "")
+            if mean is not None and n < len(group):
+                text += f" ({n}/{len(group)})"
+            row.append(_Cell(_e(text), "num"))
+        rows.append(row)
+    return _table([*shown, "runs", *metrics], rows, "metrics")
+
+
 def _sweep_figure(setting: str, runs: list[SweepRun], metrics: list[str]) -> bytes:
     """PNG bytes: each metric against ``setting``, a point per run, the mean per value."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -733,13 +904,19 @@ def render_sweep_report(sweep_dir: str | Path) -> str:
         row += [_exact(r.settings.get(s)) for s in shown]
         row += [_value_cell(r.metrics.get(m)) for m in metrics]
         rows.append(row)
-    stats = [_mean_sd([r.metrics.get(m) for r in runs]) for m in metrics]
-    for label, k in (("mean", 0), ("sd", 1)):
-        rows.append([_Html(f"<b>{label}</b>"), "", *([""] * len(shown))])
-        rows[-1] += [_value_cell(s[k]) for s in stats]
-    table = f'<div class="scroll">{_table(head, rows, "metrics")}</div>'
+    if not shown:  # replicates of one setting: their mean and sd
+        stats = [_mean_sd([r.metrics.get(m) for r in runs]) for m in metrics]
+        for label, k in (("mean", 0), ("sd", 1)):
+            rows.append([_Html(f"<b>{label}</b>"), "", *([""] * len(shown))])
+            rows[-1] += [_value_cell(s[k]) for s in stats]
+    content = []
+    if shown:  # never pool runs of different settings: a row per grid point
+        content.append("<h3>By grid point (mean ± sd over its seeds)</h3>")
+        content.append(f'<div class="scroll">{_grid_table(runs, shown, metrics)}</div>')
+        content.append("<h3>Every run</h3>")
+    content.append(f'<div class="scroll">{_table(head, rows, "metrics")}</div>')
     defs = [(m, _def_cell(_doc_name(m))) for m in metrics]
-    content = [table, "<h3>Definitions</h3>", _table(("metric", "definition"), defs)]
+    content += ["<h3>Definitions</h3>", _table(("metric", "definition"), defs)]
 
     scalars = [
         n
