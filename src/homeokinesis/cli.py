@@ -150,11 +150,26 @@ def _cmd_resume(args: argparse.Namespace) -> int:
     return 128 + sim.stop_signal if sim.interrupted and sim.stop_signal else 0
 
 
+def _run_dir_arg(path: str, command: str) -> Path:
+    """``path`` as a run directory, or the one-line error the other commands give."""
+    from homeokinesis.experiment.rundir import is_run_dir
+
+    run_dir = Path(path)
+    if not is_run_dir(run_dir):
+        what = "does not exist" if not run_dir.exists() else "is not a run directory"
+        raise HomeokinesisError(
+            f"{run_dir} {what}; `homeokinesis {command}` takes a run directory "
+            "(one that `homeokinesis run` wrote)"
+        )
+    return run_dir
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from homeokinesis.analysis.metrics import write_metrics
     from homeokinesis.analysis.plots import make_plots
     from homeokinesis.analysis.report import write_report
 
+    _run_dir_arg(args.dir, "plot")
     write_metrics(Path(args.dir))
     for p in make_plots(Path(args.dir)):
         print(p)
@@ -174,9 +189,14 @@ def _cmd_set(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from homeokinesis.experiment.live import view_run
 
-    out = view_run(Path(args.dir), args.to)
+    out = view_run(_run_dir_arg(args.dir, "view"), args.to)
     if out is not None:
         print(out)
+        print(
+            f"open it with the Rerun viewer: `rerun {out}` (pip install rerun-sdk; the "
+            "viewer's version must match the recording's), or drag it onto a viewer window",
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -242,7 +262,6 @@ def _seeds(text: str) -> list[int]:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from homeokinesis.config import describe
     from homeokinesis.controllers import RULES
     from homeokinesis.experiment.config import SCENARIOS, scenario
     from homeokinesis.robots.registry import robots
@@ -254,6 +273,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
         if cfg.robot != "model":
             raise HomeokinesisError(f"--model takes a MuJoCo model file, got {args.model!r}")
         print("\n".join(describe_wiring(cfg.body)))
+        return 0
+    if args.settings:
+        _list_settings(args.scenario, args.rule)
         return 0
     print("scenarios:")
     for name, (_, text) in SCENARIOS.items():
@@ -267,30 +289,48 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("rules (--set controller.rule=NAME):")
     for name, entry in RULES.items():
         print(f"  {name:<14} {entry.description}")
-    if args.settings:
-        import dataclasses
-
-        base = scenario(args.scenario, rule=args.rule)
-        print(
-            f"\nsettings of scenario {args.scenario!r} with rule {base.controller.rule!r} "
-            "(use --set key=value; nested with dots, e.g. controller.eps_c=0.2; another "
-            "rule's with --rule NAME):"
-        )
-
-        def show(obj: Any, prefix: str) -> None:
-            for name, typ, _default, text in describe(type(obj)):
-                value = getattr(obj, name)
-                if dataclasses.is_dataclass(value):
-                    show(value, f"{prefix}{name}.")
-                else:
-                    print(f"  {prefix + name:<30} {typ:<22} {value!s:<14} {text}")
-
-        show(base, "")
+    print("\na scenario's settings: homeokinesis list --settings [--scenario NAME] [--rule NAME]")
     return 0
+
+
+def _list_settings(name: str, rule: str | None) -> None:
+    """Print every setting of scenario ``name`` (with ``rule``): key, type, value, help."""
+    import dataclasses
+    import json
+
+    from homeokinesis.config import describe, to_mapping
+    from homeokinesis.experiment.config import scenario
+
+    base = scenario(name, rule=rule)
+    print(
+        f"settings of scenario {name!r} with rule {base.controller.rule!r} "
+        "(use --set key=value; nested with dots, e.g. controller.eps_c=0.2; another "
+        "rule's with --rule NAME):"
+    )
+
+    def text(value: Any) -> str:
+        # a tuple of settings (agents, events, obstacles) as the TOML tables it is written as
+        if isinstance(value, tuple) and any(dataclasses.is_dataclass(v) for v in value):
+            value = [to_mapping(v) if dataclasses.is_dataclass(v) else v for v in value]
+        if isinstance(value, (tuple, list, dict)):
+            return json.dumps(value, default=str)
+        return str(value)
+
+    def show(obj: Any, prefix: str) -> None:
+        for field, typ, _default, help_text in describe(type(obj)):
+            value = getattr(obj, field)
+            if dataclasses.is_dataclass(value):
+                show(value, f"{prefix}{field}.")
+            else:
+                print(f"  {prefix + field:<30} {typ:<22} {text(value):<14} {help_text}")
+
+    show(base, "")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The controller alone on a synthetic linear plant x' = 0.8 y + noise."""
+    import textwrap
+
     import numpy as np
 
     from homeokinesis import Homeokinetic
@@ -299,6 +339,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)
     ctrl = Homeokinetic(n, n, seed=args.seed, init="small-random", init_c_scale=0.02)
     x = np.zeros(n)
+    about = (
+        f"The homeokinetic controller alone ({n} sensors = {n} motors, no robot) on the "
+        "plant x' = 0.8 y + uniform noise of 0.05, from a small random C. Every tenth of "
+        "the run: E, the time-loop error it minimises (paper eqs. 8, 11); |xi|, the norm "
+        "of its world model's prediction error; rho(L), the spectral radius of the loop's "
+        "Jacobian L = A g'(C x + h) C (eq. 12), which the rule drives towards 1, the edge "
+        "of instability; max|C|, the largest controller entry."
+    )
+    print(textwrap.fill(about, 88) + "\n")
     print(f"{'step':>7} {'E':>10} {'|xi|':>8} {'rho(L)':>7} {'max|C|':>7}")
     for t in range(args.steps):
         y = ctrl.step(x)
@@ -318,6 +367,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="homeokinesis",
         description="Self-organising robot control by the homeokinetic rule (Der et al. 2006).",
     )
+    from homeokinesis import __version__
+
+    p.add_argument("--version", action="version", version=f"homeokinesis {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scenario and write a run directory")
@@ -408,10 +460,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     li.set_defaults(func=_cmd_list)
 
-    d = sub.add_parser("demo", help="the controller alone on a synthetic linear plant")
-    d.add_argument("--steps", type=int, default=20000)
-    d.add_argument("--seed", type=int, default=0)
-    d.add_argument("--n", type=int, default=5, help="sensors = motors")
+    d = sub.add_parser(
+        "demo",
+        help="the controller alone on a synthetic linear plant",
+        description="Run the homeokinetic controller without a robot, on the plant "
+        "x' = 0.8 y + noise, and print how its error, its loop's spectral radius and its "
+        "largest controller entry develop (no run directory is written).",
+    )
+    d.add_argument("--steps", type=int, default=20000, help="control steps (default 20000)")
+    d.add_argument("--seed", type=int, default=0, help="seed of the controller and noise")
+    d.add_argument("--n", type=int, default=5, help="sensors = motors (default 5)")
     d.set_defaults(func=_cmd_demo)
     return p
 
@@ -425,6 +483,7 @@ def main(argv: list[str] | None = None) -> int:
     from homeokinesis.experiment import interrupts
 
     previous = interrupts.install()  # SIGTERM outside a run's loop: a message and 143
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -435,7 +494,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"homeokinesis: {message}", file=sys.stderr)
         return interrupts.exit_status(exc)
     except HomeokinesisError as exc:
-        print(f"homeokinesis: error: {_one_line(exc)}", file=sys.stderr)
+        message = _did_you_mean(_one_line(exc), getattr(args, "scenario", None))
+        print(f"homeokinesis: error: {message}", file=sys.stderr)
         return 2
     except MemoryError:
         print(
@@ -450,6 +510,20 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         interrupts.uninstall(previous)
+
+
+def _did_you_mean(message: str, name: str | None) -> str:
+    """``message``, with `` (did you mean 'snake'?)`` after the name where it says the
+    scenario ``name`` is unknown and a scenario's name is close to it."""
+    import difflib
+
+    from homeokinesis.experiment.config import SCENARIOS
+
+    head = f"unknown scenario {name!r}"
+    if not name or not message.startswith(head):
+        return message
+    close = difflib.get_close_matches(name, list(SCENARIOS), n=1, cutoff=0.6)
+    return f"{head} (did you mean {close[0]!r}?){message[len(head) :]}" if close else message
 
 
 def _one_line(exc: BaseException) -> str:

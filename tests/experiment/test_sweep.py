@@ -464,3 +464,18 @@ def test_a_sweeps_runs_match_a_single_run(tmp_path):
         name = f"{stream}-0000000000.parquet"
         a = pq.read_table(tmp_path / "s" / result.rows[0]["run"] / "timeseries" / name)
         assert a.equals(pq.read_table(tmp_path / "single" / "timeseries" / name))
+
+
+def test_the_sweep_command_draws_plots_unless_told_not_to(monkeypatch, tmp_path):
+    from homeokinesis.experiment import sweep
+
+    seen = []
+
+    def fake(*args, **kwargs):
+        seen.append(kwargs["plots"])
+        raise ConfigError("stop here")
+
+    monkeypatch.setattr(sweep, "run_sweep", fake)
+    base = ["sweep", "snake", "--steps", "10", "--seeds", "0", "--out", str(tmp_path / "s")]
+    assert main(base) == 2 and main([*base, "--no-plots"]) == 2
+    assert seen == [True, False]

@@ -38,7 +38,9 @@ The sweep folder (``--out``, default ``runs/sweep-SCENARIO-TIME``)::
 
 Each run directory also holds ``error.txt`` (the traceback) when the run failed and
 ``output.txt`` with what the run printed (the sweep keeps the terminal for its progress
-display), and report.html; ``--plots`` also draws each run's plots/ (about 2 s a run).
+display), report.html and plots/ (its figures, about 1-2 s a run; the command's
+``--no-plots``, or ``plots=False`` here, skips them and the run's report says how to draw
+them).
 
 ``sweep.parquet`` (readable by pandas, polars, duckdb or pyarrow), one row per run:
 

@@ -64,7 +64,13 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--address",
         help="Ray cluster to join: auto or ray://HOST:PORT (default: start a local one)",
     )
-    w.add_argument("--plots", action="store_true", help="also draw each run's plots")
+    w.add_argument(
+        "--plots",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="draw each run's plots into its plots/ for its report (default; about 1-2 s a "
+        "run): --no-plots skips them (`homeokinesis plot RUN` draws them later)",
+    )
     w.add_argument(
         "--retry-failed", action="store_true", help="redo runs that failed in an earlier sweep"
     )
@@ -82,6 +88,7 @@ def command(args: argparse.Namespace) -> int:
         parse_grid_arg,
         parse_seeds,
         parse_set_arg,
+        plan,
         run_sweep,
         sweep_options,
     )
@@ -96,6 +103,9 @@ def command(args: argparse.Namespace) -> int:
     base = scenario(args.scenario)  # a model file's scenario is named after the file
     stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{base.scenario}-{stamp}"
+    # every point's config first (milliseconds): a bad grid value stops the sweep before
+    # it names a folder it would not make
+    plan(args.scenario, seeds=seeds, grid=grid, settings=settings, file=file, steps=args.steps)
     print(f"sweep folder: {out}", file=sys.stderr)
     result = run_sweep(
         args.scenario,
