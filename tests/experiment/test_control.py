@@ -85,7 +85,7 @@ def test_set_waits_for_the_config_of_a_run_that_is_starting(tmp_path):
     assert main(["run", "snake", "--steps", "100", "--out", str(out), "--quiet"]) == 0
     config = (out / "config.toml").read_bytes()
     (out / "config.toml").unlink()
-    fd = os.open(out / control.LOCK_NAME, os.O_RDWR)
+    fd = os.open(out / control.LOCK_NAME, os.O_RDWR | os.O_CREAT)  # an ended run removed it
     fcntl.flock(fd, fcntl.LOCK_EX)  # as the starting run does
     assert control.run_is_going_on(out)
     late = threading.Timer(0.3, (out / "config.toml").write_bytes, [config])

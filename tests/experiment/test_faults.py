@@ -323,7 +323,7 @@ def test_resume_refuses_a_chunk_file_the_run_did_not_write(tmp_path, reference):
 def test_a_run_written_before_manifests_resumes_and_gets_one(tmp_path, reference):
     part = finished(small(steps=600), tmp_path / "old")
     (part / "manifest.json").unlink()
-    (part / "run.lock").unlink()
+    (part / "run.lock").unlink(missing_ok=True)  # a run before 2026-12-24 kept it
     sim = rundir.resume(part, steps=1200)
     assert sim.step == 600
     sim.run(1200)

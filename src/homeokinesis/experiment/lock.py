@@ -5,8 +5,15 @@ O_EXCL``, so of two runs started into one directory at the same moment exactly o
 wins. The writer (run or resume) holds an exclusive ``flock`` on the file while it
 writes, with its pid, host and command line in it; a second writer is refused with a
 message naming the holder. The operating system releases the lock when the holder
-dies, so a run killed with SIGKILL leaves no stale lock. The file stays after the run
-as the mark of a run directory of ours.
+dies, so a run killed with SIGKILL leaves no stale lock.
+
+The writer removes ``run.lock`` when it lets go (a run that ended, finished or not): a run
+directory is still one of ours by its config.toml, meta.json, manifest and logs. It
+unlinks the file while it still holds the lock on it, and whoever takes the lock checks,
+once it has it, that the path still names the file it locked, else opens the path again:
+a writer that waited on the file just removed must not hold the lock of a file no one
+else can find, while another creates a new one. Only a file left by a writer that was
+killed (or a start that never got to its first checkpoint) stays.
 """
 
 from __future__ import annotations
@@ -24,6 +31,9 @@ from pathlib import Path
 from homeokinesis.errors import HomeokinesisError
 
 LOCK_NAME = "run.lock"
+#: How often :meth:`RunLock.acquire` opens ``run.lock`` again when the file it locked was
+#: removed meanwhile (each time by a writer that held it and ended).
+_REOPENS = 50
 
 
 class InUseError(HomeokinesisError):
@@ -89,6 +99,8 @@ class RunLock:
         try:
             fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
         except FileExistsError:
+            fd = None
+        if fd is None or not self._lock(fd, fresh=True):
             info = {}
             for _ in range(20):  # the winner writes its name right after its claim
                 info = read_holder(self.run_dir)
@@ -98,8 +110,7 @@ class RunLock:
             raise InUseError(
                 f"{self.run_dir} was claimed by another run at the same moment: "
                 f"{_holder_text(info)}; choose another --out"
-            ) from None
-        self._lock(fd, fresh=True)
+            )
 
     def acquire(self) -> None:
         """Lock the existing (or a new) ``run.lock``; no-op if this object holds it.
@@ -109,15 +120,39 @@ class RunLock:
         """
         if self.held:
             return
-        try:
-            fd = os.open(self.path, os.O_RDWR)
-            self._created = False
-        except FileNotFoundError:  # a run directory of an older version has none
-            fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
-            self._created = True
-        self._lock(fd, fresh=False)
+        for _ in range(_REOPENS):
+            try:
+                fd = os.open(self.path, os.O_RDWR)
+                created = False
+            except FileNotFoundError:  # an ended run's writer removed it (or an old run)
+                try:
+                    fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_RDWR, 0o644)
+                except FileExistsError:
+                    continue  # another writer made it just now: open that one
+                created = True
+            self._created = created
+            if self._lock(fd, fresh=False):
+                return
+        raise InUseError(
+            f"{self.run_dir} is in use: its {LOCK_NAME} was replaced {_REOPENS} times while "
+            "this process waited for it; wait until the other writers end, then try again"
+        )
 
-    def _lock(self, fd: int, *, fresh: bool) -> None:
+    def _same_file(self, fd: int) -> bool:
+        """Whether ``run.lock`` still names the file open at ``fd`` (not removed or replaced)."""
+        try:
+            here, there = os.fstat(fd), os.stat(self.path)
+        except FileNotFoundError:
+            return False
+        return (here.st_dev, here.st_ino) == (there.st_dev, there.st_ino)
+
+    def _lock(self, fd: int, *, fresh: bool) -> bool:
+        """Lock the file open at ``fd``; False (``fd`` closed) if, once locked, the path no
+        longer names it: its writer removed it as it ended, open the path again.
+
+        Raises:
+            InUseError: another process holds the lock for longer than a moment.
+        """
         # a moment's patience: `homeokinesis set` probes the lock by taking it briefly
         deadline = time.monotonic() + (1.0 if fresh else 0.2)
         while True:
@@ -134,6 +169,9 @@ class RunLock:
                         "is writing it; wait until it ends, or stop it, then try again"
                     ) from None
                 time.sleep(0.02)
+        if not self._same_file(fd):
+            os.close(fd)
+            return False
         self._fd = fd
         try:
             self._before = None if fresh else os.pread(fd, 1 << 16, 0)
@@ -148,23 +186,26 @@ class RunLock:
         except BaseException:
             self.release()
             raise
+        return True
 
     def _write(self, data: bytes) -> None:
         os.ftruncate(self._fd, 0)
         os.pwrite(self._fd, data, 0)
 
     def release(self, *, restore: bool = False) -> None:
-        """Unlock; with ``restore``, first put back what the file said before (a refused
-        resume leaves the directory as it found it). No-op if not held."""
+        """Remove ``run.lock`` and unlock: the writer is done. With ``restore``, leave the
+        file as it was found instead (a refused resume leaves the directory as it found
+        it: a file that was there keeps what it said, one made here goes). No-op if not
+        held."""
         fd, self._fd = self._fd, None
         if fd is None:
             return
         try:
-            if restore and self._created:
-                self.path.unlink(missing_ok=True)
-            elif restore and self._before is not None:
+            if restore and not self._created and self._before is not None:
                 os.ftruncate(fd, 0)
                 os.pwrite(fd, self._before, 0)
+            elif self._same_file(fd):  # while locked: no one else holds this file
+                self.path.unlink()
         except OSError:
             pass
         finally:
