@@ -154,12 +154,16 @@ def test_sensors_and_motors_show_three_windows_named_by_meta(smooth_run):
     finally:
         plots._save = save
     fig = seen["sensors_motors.png"]
-    titles = [ax.get_title() for ax in fig.axes]
-    assert titles[:3] == [
-        "sensors, early: steps 0-299",
-        "sensors, onset (step 600): steps 450-749",
-        "sensors, late: steps 19700-19999",
+    windows_ax, whole, _motors, _ = fig.axes  # in the order made: a kind at a time
+    assert [t.get_text() for t in windows_ax.texts] == [
+        "early: steps 0-299",
+        "onset (step 600): steps 450-749",
+        "late: steps 19700-19999",
     ]
+    # the x labels are the steps of each window (round ones, inside it)
+    ticks = [int(t.get_text()) for t in windows_ax.get_xticklabels()]
+    assert ticks and ticks == sorted(ticks) and all(t % 50 == 0 for t in ticks)
+    assert any(0 < t < 299 for t in ticks) and any(19700 < t < 19999 for t in ticks)
     legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
     labels = [[t.get_text() for t in leg.get_texts()] for leg in legends]
     assert labels == [
@@ -170,10 +174,8 @@ def test_sensors_and_motors_show_three_windows_named_by_meta(smooth_run):
         box = leg.get_window_extent(fig.canvas.get_renderer())
         assert box.x0 >= leg.axes.get_window_extent().x1
     # the whole-run rows: each channel's min and max per bin, at most RUN_BINS points
-    whole = fig.axes[3]
-    assert len(whole.lines) == 6 and all(
-        len(ln.get_xdata()) <= plots.RUN_BINS for ln in whole.lines
-    )
+    assert len(whole.lines) == 6
+    assert all(len(ln.get_xdata()) <= plots.RUN_BINS for ln in whole.lines)
     assert max(ln.get_ydata().max() for ln in whole.lines) == pytest.approx(0.81, abs=0.01)
     # parameters: labelled axes, the outlier left out of the y range and named
     par = {

@@ -17,7 +17,6 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator
 
 from homeokinesis.analysis.cache import read_columns
@@ -172,9 +171,9 @@ _PARAM = re.compile(r"(?P<name>.+?)(?P<i>\d+)(?:_(?P<j>\d+))?")
 
 def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     """Every matrix and vector the controller logged (its params(), whatever the rule),
-    one panel each: each entry's mean per bin (a matrix's diagonal in colour, the rest
-    grey), for a vector the band from its smallest to its largest entry per bin, and a y
-    range that leaves out a start-up outlier (see :func:`_robust_limits`)."""
+    one panel each: a matrix's entries' means per bin (its diagonal in colour, the rest
+    grey), a vector's entries' min and max per bin, and a y range that leaves out a
+    start-up outlier (see :func:`_robust_limits`)."""
     groups: dict[str, list[tuple[str, int, int | None]]] = {}
     for col in par:
         if col.startswith(f"{p}/") and (m := _PARAM.fullmatch(col[len(p) + 1 :])):
@@ -200,29 +199,27 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     axes = fig.axes
     for ax, (name, cols) in zip(axes, groups.items()):
         values = np.column_stack([par[c] for c, _, _ in cols]).astype(np.float64)
-        t, mean = _bin_reduce(ps, values, np.nanmean)
-        _, lo = _bin_reduce(ps, values.min(axis=1, initial=np.inf, where=np.isfinite(values)))
-        _, hi = _bin_reduce(
-            ps, values.max(axis=1, initial=-np.inf, where=np.isfinite(values)), np.nanmax
-        )
         lims, note = _robust_limits(ps, values)
-        ok = np.isfinite(lo) & np.isfinite(hi)
         matrix = any(j is not None for _, _, j in cols)
         handles = []
-        # a vector's band shows what its means per bin hide (h following the motors in
-        # DEP); a matrix's would only fill the space between its diagonal and the rest
-        if not matrix and "constant" not in note:
-            ax.fill_between(t[ok], lo[ok], hi[ok], color="0.86", lw=0)
-            handles.append(Patch(color="0.86", label="range per bin"))
-        for k, (_c, i, j) in enumerate(cols):
-            if matrix and i != j:
-                ax.plot(t, mean[:, k], color="0.55", lw=0.5, alpha=0.7)
-            else:
-                colour = _colour(i if matrix else k, len(cols) if not matrix else 10)
-                label = _sub(name, i, j) if matrix else _sub(name, i)
-                handles += ax.plot(t, mean[:, k], color=colour, lw=0.9, label=label)
-        if matrix:
+        if matrix:  # many entries: each one's mean per bin, the diagonal's in colour
+            t, mean = _bin_reduce(ps, values, np.nanmean)
+            n_diag = sum(i == j for _, i, j in cols)
+            for k, (_c, i, j) in enumerate(cols):
+                if i != j:
+                    ax.plot(t, mean[:, k], color="0.55", lw=0.5, alpha=0.7)
+                else:
+                    colour = _colour(i, n_diag)
+                    handles += ax.plot(t, mean[:, k], color=colour, lw=0.9, label=_sub(name, i, j))
             handles.append(Line2D([], [], color="0.55", lw=0.8, label="off-diagonal"))
+        else:  # a vector: each entry's min and max per bin, which a mean would hide (DEP's
+            # h follows the motors from step to step)
+            t, lo = _bin_reduce(ps, values, np.nanmin)
+            _, hi = _bin_reduce(ps, values, np.nanmax)
+            for k, (_c, i, _j) in enumerate(cols):
+                colour = _colour(k, len(cols))
+                handles += ax.plot(t, hi[:, k], color=colour, lw=0.7, label=_sub(name, i))
+                ax.plot(t, lo[:, k], color=colour, lw=0.7)
         if lims is not None:
             ax.set_ylim(*lims)
         title = f"{name} ({len(cols)} entries)"
@@ -235,8 +232,8 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     for ax in axes[len(groups) :]:
         ax.set_visible(False)
     fig.suptitle(
-        f"{p}: the controller's parameters (params()), mean per bin of "
-        f"{_bin_steps(ps)} control steps",
+        f"{p}: the controller's parameters (params()) per bin of {_bin_steps(ps)} control "
+        "steps: a matrix's entries' means, a vector's entries' min and max",
         fontsize=11,
     )
     return _save(fig, out_dir / "parameters.png")
@@ -461,40 +458,61 @@ def _sensors_motors(
     over the whole run, the windows shaded; legends right of the rows, with the channel
     names of meta.json."""
     wins = windows(steps, onset)
-    nw = max(1, len(wins))
     n_legend_cols = max(math.ceil(len(sensors) / LEGEND_ROWS), math.ceil(len(motors) / LEGEND_ROWS))
-    width = 13 + 1.3 * n_legend_cols
-    fig = Figure(figsize=(width, 11), dpi=DPI)
+    width = 11.5 + 1.3 * n_legend_cols
+    fig = Figure(figsize=(width, 9.5), dpi=DPI)
     FigureCanvasAgg(fig)
     right = 1 - (0.25 + 1.3 * n_legend_cols) / width
-    grid = fig.add_gridspec(
-        4, nw, left=0.6 / width, right=right, bottom=0.06, top=0.92, hspace=0.55, wspace=0.08
-    )
+    grid = fig.add_gridspec(4, 1, left=0.65 / width, right=right, bottom=0.065, top=0.91)
+    grid.update(hspace=0.62)
     kinds = (
         ("sensors", x, sensors, "sensor value (robot units)"),
         ("motors", y, motors, "motor value, in [-1, 1]"),
     )
+    # the windows side by side in one axes (an axes each costs as much to make and draw as
+    # all its lines): window k drawn at x = step + shift[k], a gap between them
+    gap = 0.04 * sum(b - a for _, a, b in wins)
+    shift, x0 = [], 0.0
+    for _, a, b in wins:
+        shift.append(x0 - a)
+        x0 += b - a + gap
     for row, (what, v, names, ylabel) in enumerate(kinds):
         colours = [_colour(i, len(names)) for i in range(len(names))]
-        first_ax = None
+        ax = fig.add_subplot(grid[row, 0])
+        ticks, labels = [], []
         for k, (label, a, b) in enumerate(wins):
-            ax = fig.add_subplot(grid[row, k], sharey=first_ax)
-            first_ax = first_ax or ax
             rows = slice(*np.searchsorted(steps, (a, b)))
             for i in range(v.shape[1]):
-                ax.plot(steps[rows], v[rows, i], color=colours[i], lw=0.8, label=names[i])
-            ax.set_title(f"{what}, {label}: steps {a}-{b - 1}", fontsize=10)
-            ax.set_xlim(a, b - 1)
-            # no tick at the window's ends, where the next window's first label would touch
-            ax.xaxis.set_major_locator(MaxNLocator(nbins=4, prune="both"))
-            if k == 0:
-                ax.set_ylabel(ylabel, fontsize=9)
-            else:
-                ax.tick_params(labelleft=False)
-            ax.tick_params(labelsize=8)
-            ax.set_xlabel("control step", fontsize=9)
-            if k == nw - 1:
-                _legend_right(ax, ax.lines[:], fontsize=8, title=what, title_fontsize=8)
+                ax.plot(
+                    steps[rows] + shift[k],
+                    v[rows, i],
+                    color=colours[i],
+                    lw=0.8,
+                    label=names[i] if k == 0 else None,
+                )
+            if k:
+                ax.axvspan(a + shift[k] - gap, a + shift[k], color="0.88", lw=0)
+            ax.text(
+                (a + b - 1) / 2 + shift[k],
+                1.02,
+                f"{label}: steps {a}-{b - 1}",
+                transform=ax.get_xaxis_transform(),
+                ha="center",
+                va="bottom",
+                fontsize=9,
+            )
+            # round steps inside the window, two or three: text is most of the drawing
+            inside = [t for t in MaxNLocator(nbins=3).tick_values(a, b - 1) if a < t < b - 1]
+            ticks += [t + shift[k] for t in inside]
+            labels += [f"{t:.0f}" for t in inside]
+        ax.set_xticks(ticks, labels)
+        ax.set_xlim(0, x0 - gap)
+        ax.set_title(f"{p}: {what}, short windows at full resolution", fontsize=10, pad=18)
+        ax.set_ylabel(ylabel, fontsize=9)
+        ax.set_xlabel("control step", fontsize=9)
+        ax.tick_params(labelsize=8)
+        ax.locator_params(axis="y", nbins=4)
+        _legend_right(ax, ax.lines[: v.shape[1]], fontsize=8, title=what, title_fontsize=8)
         ax = fig.add_subplot(grid[2 + row, :])
         t, lo = _bin_reduce(steps, v, np.nanmin, RUN_BINS)
         _, hi = _bin_reduce(steps, v, np.nanmax, RUN_BINS)
@@ -512,7 +530,7 @@ def _sensors_motors(
         ax.set_ylabel(ylabel, fontsize=9)
         ax.set_xlabel("control step", fontsize=9)
         ax.tick_params(labelsize=8)
-        ax.locator_params(axis="x", nbins=8)
+        ax.locator_params(axis="x", nbins=6)
         ax.locator_params(axis="y", nbins=4)
         if len(steps):
             ax.set_xlim(steps[0], steps[-1])
@@ -538,7 +556,7 @@ def _figure6(out_dir: Path, p: str, ps, C, A, onset, sensors, motors) -> Path:
     right.set(title=f"{p}: controller, row of motor 0 ({motors[0]})", ylabel="C₀,ⱼ (dimensionless)")
     for ax in fig.axes:
         if onset is not None:
-            ax.axvline(onset, color="grey", ls=":", lw=1, label=f"motion onset ({onset})")
+            ax.axvline(onset, color="grey", ls=":", lw=1, label=f"onset (step {onset})")
         ax.set_xlabel("control step")
     _legend_below(left, min(6, A.shape[1] + 1))
     _legend_below(right, min(6, C.shape[2] + 1))

@@ -566,10 +566,10 @@ FIGURE_CAPTIONS = {
     "resolution (early: the first steps; onset: around the motion onset, or the middle of "
     "the run where no onset is found; late: the last steps), and below, every channel's "
     "minimum and maximum per bin over the whole run, the windows shaded.",
-    "parameters": "Every matrix and vector the controller logs, one panel each: matrices' "
-    "diagonal entries in colour, the others grey; each line the mean per bin of one entry; "
-    "a vector's band spans its entries' values per bin. The y range leaves out a start-up "
-    "outlier (its value is printed in the panel's title).",
+    "parameters": "Every matrix and vector the controller logs, one panel each: a "
+    "matrix's entries as their means per bin (the diagonal in colour, the others grey), a "
+    "vector's as their min and max per bin. The y range leaves out a start-up outlier "
+    "(its value is printed in the panel's title).",
     "figure6": "Paper Fig. 6: the world model's column and the controller's row of motor 0 "
     "in the initial phase, the motion onset marked.",
     "figure7": "Paper Fig. 7: rows of joints 1 and 2 of A and C late in the run.",
