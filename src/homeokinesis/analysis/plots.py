@@ -184,17 +184,17 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     ps = par["step"]
     ncols = 2
     nrows = max(1, math.ceil(len(groups) / ncols))
-    height = 3.3 * nrows + 0.8
+    height = 3.0 * nrows + 0.8
     fig = _new(
         nrows,
         ncols,
-        (14, height),
+        (12.5, height),
         top=1 - 0.75 / height,
         bottom=0.55 / height,
-        left=0.065,
-        right=0.9,
-        wspace=0.42,
-        hspace=0.75,
+        left=0.07,
+        right=0.885,
+        wspace=0.45,
+        hspace=0.8,
     )
     axes = fig.axes
     for ax, (name, cols) in zip(axes, groups.items()):
@@ -256,16 +256,19 @@ def _bin_reduce(t: np.ndarray, v: np.ndarray, fn=np.nanmin, bins: int = ENVELOPE
         (t of each bin (B,), the reduced values (B,) or (B, k)).
     """
     n = len(v)
+    finite = np.isfinite(v)
+    if not finite.all():
+        v = np.where(finite, v, np.nan)
     if n <= bins:
-        return t, np.where(np.isfinite(v), v, np.nan)
+        return t, v
     k = math.ceil(n / bins)
-    nb = math.ceil(n / k)
-    v = np.where(np.isfinite(v), v, np.nan)
-    pad = np.full((nb * k - n, *v.shape[1:]), np.nan)
-    blocks = np.concatenate((v, pad)).reshape(nb, k, *v.shape[1:])
+    whole = n // k  # bins of k rows; the rest (fewer rows) is the last bin
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN bin is NaN: fine
-        return t[::k], fn(blocks, axis=1)
+        out = fn(v[: whole * k].reshape(whole, k, *v.shape[1:]), axis=1)
+        if whole * k < n:
+            out = np.concatenate((out, fn(v[whole * k :], axis=0, keepdims=True)))
+    return t[::k], out
 
 
 def _robust_limits(t: np.ndarray, v: np.ndarray) -> tuple[tuple[float, float] | None, str]:
@@ -543,7 +546,7 @@ def _figure6(out_dir: Path, p: str, ps, C, A, onset, sensors, motors) -> Path:
     end = min(end, FIG6_MAX_STEPS)
     rows = ps < ps[0] + end if len(ps) else ps.astype(bool)
     t = ps[rows]
-    fig = _new(1, 2, (12, 4.6), bottom=0.29, top=0.84)
+    fig = _new(1, 2, (11, 4.4), bottom=0.3, top=0.84)
     left, right = fig.axes
     for i in range(A.shape[1]):
         left.plot(t, A[rows, i, 0], lw=0.8, color=_colour(i, A.shape[1]), label=_sub("A", i, 0))
@@ -578,9 +581,9 @@ def _figure7(out_dir: Path, p: str, ps, C, A, meta, sensors, motors) -> Path:
     every = max(1, FIG7_EVERY // int(meta.get("param_log_every", 1) or 1))
     idx = np.flatnonzero(rows)[::every]
     t = ps[idx]
-    height = 3.9 * len(joints) + 0.6
+    height = 3.6 * len(joints) + 0.6
     fig = _new(
-        len(joints), 2, (12, height), top=1 - 0.75 / height, bottom=0.95 / height, hspace=0.62
+        len(joints), 2, (11, height), top=1 - 0.75 / height, bottom=0.95 / height, hspace=0.62
     )
     axes = np.array(fig.axes).reshape(len(joints), 2)
     for (left, right), i in zip(axes, joints):
@@ -606,7 +609,7 @@ def _figure7(out_dir: Path, p: str, ps, C, A, meta, sensors, motors) -> Path:
 
 
 def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path:
-    fig = _new(1, 2, (12, 5.6), bottom=0.25, top=0.87)
+    fig = _new(1, 2, (11, 5.2), bottom=0.25, top=0.87)
     left, right = fig.axes
     s = slice(None, None, _stride(len(steps)))
     for q in track_agents:
