@@ -354,7 +354,8 @@ def test_list_shows_every_nested_setting_of_a_scenario(capsys):
 
     assert main(["list", "--settings", "--scenario", "stamper"]) == 0
     out = capsys.readouterr().out
-    assert "stamper-free" in out and "snake-cage" in out
+    # the settings alone (issue 22: not the list of scenarios again first)
+    assert out.startswith("settings of scenario 'stamper'") and "snake-cage" not in out
     line = next(x for x in out.splitlines() if x.strip().startswith("controller.clip_c "))
     assert "0.01" in line
     assert any(x.strip().startswith("wiring.sensor_noise.kind ") for x in out.splitlines())
