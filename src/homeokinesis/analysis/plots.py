@@ -57,7 +57,8 @@ DPI = 100
 #: at the run's start ("early"), around the motion onset ("onset"; the middle of the run
 #: where none is known) and at its end ("late").
 WINDOW_STEPS = 300
-#: Bins of the parameter panels (each entry's mean per bin): a bin is 2-3 pixel columns.
+#: Bins of the parameter panels (a matrix entry's mean, a vector entry's min and max per
+#: bin): a bin is 2-3 pixel columns.
 ENVELOPE_BINS = 400
 #: Bins of the whole-run rows of sensors_motors.png: a bin spans more than a period of
 #: the snake's oscillation (about 100 steps) in a run of 20 000 steps, so that its min and
@@ -205,13 +206,17 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
         if matrix:  # many entries: each one's mean per bin, the diagonal's in colour
             t, mean = _bin_reduce(ps, values, np.nanmean)
             n_diag = sum(i == j for _, i, j in cols)
+            off = [k for k, (_c, i, j) in enumerate(cols) if i != j]
+            if off:  # one line broken by NaNs: a body of 40 motors has 1560 such entries
+                gaps = np.full((1, len(off)), np.nan)
+                ys = np.concatenate((mean[:, off], gaps)).T.ravel()
+                xs = np.tile(np.append(t, np.nan), len(off))
+                ax.plot(xs, ys, color="0.55", lw=0.5, alpha=0.7)
             for k, (_c, i, j) in enumerate(cols):
-                if i != j:
-                    ax.plot(t, mean[:, k], color="0.55", lw=0.5, alpha=0.7)
-                else:
-                    colour = _colour(i, n_diag)
-                    handles += ax.plot(t, mean[:, k], color=colour, lw=0.9, label=_sub(name, i, j))
-            handles.append(Line2D([], [], color="0.55", lw=0.8, label="off-diagonal"))
+                if i == j:
+                    ax.plot(t, mean[:, k], color=_colour(i, n_diag), lw=0.9)
+            # no legend (text is most of the drawing time): the title says it
+            what = "diagonal in colour"
         else:  # a vector: each entry's min and max per bin, which a mean would hide (DEP's
             # h follows the motors from step to step)
             t, lo = _bin_reduce(ps, values, np.nanmin)
@@ -220,14 +225,15 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
                 colour = _colour(k, len(cols))
                 handles += ax.plot(t, hi[:, k], color=colour, lw=0.7, label=_sub(name, i))
                 ax.plot(t, lo[:, k], color=colour, lw=0.7)
+            what = "min, max per bin"
         if lims is not None:
             ax.set_ylim(*lims)
-        title = f"{name} ({len(cols)} entries)"
+        title = f"{name} ({len(cols)} entries; {what})"
         ax.set_title(f"{title}\n{note}" if note else title, fontsize=10)
         ax.set_xlabel("control step", fontsize=9)
         ax.set_ylabel(f"{name} entries", fontsize=9)
         ax.tick_params(labelsize=8)
-        if len(handles) <= 2 * LEGEND_ROWS:
+        if handles and len(handles) <= 2 * LEGEND_ROWS:
             _legend_right(ax, handles, fontsize=8)
     for ax in axes[len(groups) :]:
         ax.set_visible(False)
