@@ -337,14 +337,25 @@ def _legend_right(ax, handles, **kwargs) -> None:
     )
 
 
-def _legend_below(ax, ncols: int, **kwargs) -> None:
-    """A legend under ``ax`` (below its x label), outside the data."""
+#: Most entries of a legend below an axes (two rows of LEGEND_BELOW_COLUMNS); an axes
+#: with more lines says in its title how its colours run instead.
+LEGEND_BELOW_COLUMNS = 7
+
+
+def _legend_below(ax, ncols: int | None = None, **kwargs) -> None:
+    """A legend under ``ax`` (below its x label), outside the data, in at most two rows;
+    with more entries than fit, a note in the title instead (the colours run from blue to
+    red with the index, see :func:`_colour`)."""
+    n = len(ax.get_legend_handles_labels()[0])
+    if n > 2 * LEGEND_BELOW_COLUMNS:
+        ax.set_title(ax.get_title() + "\n(colour: the index j, from blue to red)", fontsize=9)
+        return
     kwargs.setdefault("fontsize", "small")
     ax.legend(
         loc="upper center",
         bbox_to_anchor=(0.5, -0.2),
         borderaxespad=0.0,
-        ncols=max(1, ncols),
+        ncols=max(1, ncols or min(LEGEND_BELOW_COLUMNS, n)),
         handlelength=1.2,
         columnspacing=0.9,
         **kwargs,
@@ -567,8 +578,8 @@ def _figure6(out_dir: Path, p: str, ps, C, A, onset, sensors, motors) -> Path:
         if onset is not None:
             ax.axvline(onset, color="grey", ls=":", lw=1, label=f"onset (step {onset})")
         ax.set_xlabel("control step")
-    _legend_below(left, min(6, A.shape[1] + 1))
-    _legend_below(right, min(6, C.shape[2] + 1))
+    _legend_below(left)
+    _legend_below(right)
     fig.text(
         0.5,
         0.015,
@@ -609,7 +620,7 @@ def _figure7(out_dir: Path, p: str, ps, C, A, meta, sensors, motors) -> Path:
         )
         for ax in (left, right):
             ax.set_xlabel("control step")
-            _legend_below(ax, min(6, len(ax.lines)))
+            _legend_below(ax)
     fig.suptitle(f"Fig. 7: parameters late in the run (every {FIG7_EVERY}th step)")
     return _save(fig, out_dir / "figure7.png")
 
