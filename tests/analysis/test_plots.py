@@ -174,9 +174,11 @@ def test_sensors_and_motors_show_three_windows_named_by_meta(smooth_run):
         box = leg.get_window_extent(fig.canvas.get_renderer())
         assert box.x0 >= leg.axes.get_window_extent().x1
     # the whole-run rows: each channel's min and max per bin, at most RUN_BINS points
-    assert len(whole.lines) == 6
-    assert all(len(ln.get_xdata()) <= plots.RUN_BINS for ln in whole.lines)
-    assert max(ln.get_ydata().max() for ln in whole.lines) == pytest.approx(0.81, abs=0.01)
+    assert len(whole.lines) == 3  # a channel's max, a break, its min backwards
+    assert all(len(ln.get_xdata()) <= 2 * plots.RUN_BINS + 1 for ln in whole.lines)
+    top = max(np.nanmax(ln.get_ydata()) for ln in whole.lines)
+    bottom = min(np.nanmin(ln.get_ydata()) for ln in whole.lines)
+    assert top == pytest.approx(0.81, abs=0.01) and bottom == pytest.approx(-0.81, abs=0.01)
     # parameters: labelled axes, the outlier left out of the y range and named
     par = {
         ax.get_title().split(" ")[0]: ax for ax in seen["parameters.png"].axes if ax.get_visible()

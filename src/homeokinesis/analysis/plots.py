@@ -527,7 +527,6 @@ def _sensors_motors(
             labels += [f"{t:.0f}" for t in inside]
         ax.set_xticks(ticks, labels)
         ax.set_xlim(0, x0 - gap)
-        ax.set_title(f"{p}: {what}, short windows at full resolution", fontsize=10, pad=18)
         ax.set_ylabel(ylabel, fontsize=9)
         ax.set_xlabel("control step", fontsize=9)
         ax.tick_params(labelsize=8)
@@ -536,15 +535,16 @@ def _sensors_motors(
         ax = fig.add_subplot(grid[2 + row, :])
         t, lo = _bin_reduce(steps, v, np.nanmin, RUN_BINS)
         _, hi = _bin_reduce(steps, v, np.nanmax, RUN_BINS)
+        # one line a channel: along its max, a break, back along its min
+        xs = np.concatenate((t, [np.nan], t[::-1]))
         for i in range(v.shape[1]):
-            ax.plot(t, hi[:, i], color=colours[i], lw=0.7)
-            ax.plot(t, lo[:, i], color=colours[i], lw=0.7)
+            ys = np.concatenate((hi[:, i], [np.nan], lo[::-1, i]))
+            ax.plot(xs, ys, color=colours[i], lw=0.7)
         for _label, a, b in wins if len(wins) > 1 else ():
             ax.axvspan(a, b, color="0.6", alpha=0.3, lw=0)
         ax.set_title(
-            f"{p}: {what} over the whole run, each channel's min and max per "
-            f"{_bin_steps(steps, RUN_BINS)} steps"
-            + (" (shaded: the three windows above)" if len(wins) > 1 else ""),
+            f"{what}, whole run: min and max per {_bin_steps(steps, RUN_BINS)} steps"
+            + (" (shaded: the windows)" if len(wins) > 1 else ""),
             fontsize=10,
         )
         ax.set_ylabel(ylabel, fontsize=9)
@@ -554,7 +554,7 @@ def _sensors_motors(
         ax.locator_params(axis="y", nbins=4)
         if len(steps):
             ax.set_xlim(steps[0], steps[-1])
-    fig.suptitle(f"{p}: sensors and motors", fontsize=12)
+    fig.suptitle(f"{p}: sensors and motors (above: three windows at full resolution)", fontsize=12)
     return _save(fig, out_dir / "sensors_motors.png")
 
 
