@@ -74,7 +74,9 @@ figcaption{font-size:.85em;color:#556}video{max-width:100%;background:#000}
 .grid{display:flex;flex-wrap:wrap;gap:0 2.2em;align-items:flex-start}
 .note{color:#665}.alarm,td.alarm{color:#b3141b;font-weight:600}
 table.mini{margin:0;font-size:.92em}table.mini th,table.mini td{padding:.05em .4em}
-table.mini th{font-weight:500}table.mini td{text-align:right;font-variant-numeric:tabular-nums}.muted{color:#889}details{margin:.5em 0}summary{cursor:pointer}
+table.mini th{font-weight:500}
+table.mini td{text-align:right;font-variant-numeric:tabular-nums}
+.muted{color:#889}details{margin:.5em 0}summary{cursor:pointer}
 """
 
 
