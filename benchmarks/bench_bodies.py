@@ -26,11 +26,13 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+
+# off-screen pictures without a display: MuJoCo picks its OpenGL backend at import
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared" / "models"
@@ -102,7 +104,10 @@ def row(run_dir: Path) -> dict:
         failed = run_dir.parent / f"{run_dir.name}.failed"
         why = failed.read_text().strip().splitlines()[-1] if failed.is_file() else "missing"
         return {"runs": False, "why": why}
-    metrics = json.loads((run_dir / "metrics.json").read_text())
+    from homeokinesis.analysis.metrics import compute_metrics
+
+    # the metrics as defined now (a run's metrics.json holds those of its own time)
+    metrics = compute_metrics(run_dir)
     (agent,) = metrics["agents"].values()
     out = {
         "runs": True,
@@ -126,22 +131,27 @@ def row(run_dir: Path) -> dict:
 
 
 def picture(run_dir: Path, target: Path) -> None:
-    """The run's last logged pose, rendered from its own model.xml, as a PNG."""
+    """The run's last logged pose, rendered from its own model.xml, as a PNG: looking at
+    the robot's root from the run's camera distance."""
     import imageio.v3 as iio
     import mujoco
 
-    from homeokinesis.analysis.logs import read_stream
+    from homeokinesis.analysis.logs import read_meta, read_stream
 
+    meta = read_meta(run_dir)
+    agent = meta["agents"][0]
     sig = read_stream(run_dir, "signals", verify=False)
     model = mujoco.MjModel.from_xml_path(str(run_dir / "model.xml"))
     data = mujoco.MjData(model)
     data.qpos[:] = [sig[f"qpos{k}"][-1] for k in range(model.nq)]
     mujoco.mj_forward(model, data)
+    root = f"{agent['prefix']}/{agent['characterization']['root_body']}"
+    body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)
     with mujoco.Renderer(model, 240, 320) as r:
         cam = mujoco.MjvCamera()
         mujoco.mjv_defaultFreeCamera(model, cam)
-        cam.lookat[:] = data.subtree_com[1]
-        cam.distance = max(1.0, 2.5 * float(model.stat.extent) / 2)
+        cam.lookat[:] = data.subtree_com[body]
+        cam.distance = float(meta["config"]["world"]["camera_distance"])
         cam.elevation, cam.azimuth = -20.0, 120.0
         r.update_scene(data, cam)
         target.parent.mkdir(parents=True, exist_ok=True)
