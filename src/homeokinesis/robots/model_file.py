@@ -1509,13 +1509,17 @@ def is_model_path(name: str) -> bool:
 def _model_controller() -> Any:
     # The paper rule as in the snake scenario (A = I, C diagonal with small entries,
     # updates clipped to 0.005 per step), a start that suits any body whose sensor i
-    # answers motor i (the default wiring pairs each actuator with its joint's velocity).
-    # Measured with Gymnasium's ant, half_cheetah and swimmer, seeds 0-2, 50 000 steps
-    # each: all come alive (motion onset at steps 0-26, 63-80 and 256-415), no MuJoCo
-    # warnings, finite parameters (max |C| 1.1-6.4), flips 0.08-0.19 %.
+    # answers motor i (the default wiring pairs each actuator with its own joint or
+    # length). The sensors smoothed over 2 steps (s4avg): unsmoothed, the motors of
+    # bodies that answer within a step or two chattered (sign changes with a jump > 1:
+    # skydio_x2 21.7 %, myo_sim hand 8.9 % and legs 10.3 %, the myo elbow 7.6 %, 20 000
+    # steps, seed 0); smoothed 1.2 %, 0 %, 0.2 % and 0 % (10 000 steps), and the go2
+    # 3.3 % -> 0.1 %, still standing and walking.
     from homeokinesis.controllers import HomeokineticConfig
 
-    return HomeokineticConfig(init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005)
+    return HomeokineticConfig(
+        init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005, s4avg=2
+    )
 
 
 #: Settings for particular model files, by the file's SHA-256 (only that exact file gets
