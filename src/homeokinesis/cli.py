@@ -82,10 +82,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _summary(out)
     if args.video and not sim.interrupted:
         from homeokinesis.analysis.report import write_report
+        from homeokinesis.experiment.video import video_path
 
-        print("rendering video.mp4 ...", file=sys.stderr)
+        target = video_path(out)
+        print(f"rendering {target.name} (the whole run, in clips) ...", file=sys.stderr)
         options = {"overlay": True} if args.overlay else {}
-        print(f"video: {render_run_video(out, **options)}", file=sys.stderr)
+        path = render_run_video(out, out=target, progress=not args.quiet, **options)
+        print(f"video: {path}", file=sys.stderr)
         write_report(out)  # again, now with the video
     if stream is not None:
         stream.hold()  # --live serve: keep serving until Ctrl-C; otherwise nothing
@@ -188,16 +191,36 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
+    import json
+
+    from homeokinesis.experiment.video import video_path
+
+    run_dir = Path(args.dir)
+    target = video_path(run_dir, args.out, overwrite=args.overwrite)
+    if args.out is None and target.name != "video.mp4":
+        print(
+            f"{run_dir / 'video.mp4'} is kept; writing {target.name} "
+            "(--overwrite replaces video.mp4, --out FILE names the new one)",
+            file=sys.stderr,
+        )
+    if args.workers is not None and args.workers < 1:
+        raise HomeokinesisError(f"--workers must be at least 1, got {args.workers}")
     path = render_run_video(
-        Path(args.dir),
+        run_dir,
+        out=target,
         start=args.start,
         seconds=args.seconds,
         speed=args.speed,
         fps=args.fps,
         width=args.width,
         height=args.height,
+        progress=not args.quiet,
         **({"overlay": True} if args.overlay else {}),
+        **({"workers": args.workers} if args.workers is not None else {}),
     )
+    record = path.with_name(path.name + ".json")
+    if record.is_file():
+        print(json.loads(record.read_text()).get("shows", ""), file=sys.stderr)
     print(path)
     return 0
 
@@ -382,8 +405,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("video", help="render a video of a run from its logs")
     v.add_argument("dir")
-    v.add_argument("--start", type=int, default=0, help="first control step shown")
-    v.add_argument("--seconds", type=float, default=60.0, help="simulated seconds shown")
+    v.add_argument(
+        "--start",
+        type=int,
+        help="show one stretch from this control step (default: the whole run in clips: "
+        "start, onset, middle, scripted events, end)",
+    )
+    v.add_argument("--seconds", type=float, help="simulated seconds of that stretch (default 60)")
+    v.add_argument("--out", metavar="FILE.mp4", help="where (default DIR/video.mp4)")
+    v.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an existing video (otherwise video.mp4 is kept and video-2.mp4 ... "
+        "written, and an existing --out FILE is refused)",
+    )
+    v.add_argument("--workers", type=int, help="processes rendering frames (default 2)")
+    v.add_argument("--quiet", action="store_true", help="no progress display")
     v.add_argument("--speed", type=float, default=2.0, help="simulated seconds per video second")
     v.add_argument("--fps", type=int, default=25)
     v.add_argument("--width", type=int, default=640)

@@ -81,3 +81,87 @@ def test_stderr_redirected_to_a_pipe_gets_plain_lines():
     lines = run.stderr.splitlines()
     assert "\r" not in run.stderr
     assert [line.split(" (")[0] for line in lines] == [f"step {k} 000/5 000" for k in range(1, 6)]
+
+
+def test_compilation_is_announced_and_left_out_of_the_rate_and_time_left():
+    out, clock = io.StringIO(), Clock()
+    show = ProgressBar(200_000, stream=out, interval=5.0, clock=clock, compiling=15.0)
+    assert out.getvalue() == "compiling the controller (once, about 15 s) ...\n"
+    clock.t = 11.0  # the first 1000 steps took the compilation
+    show(1000)
+    assert show.compiled_in == 11.0
+    for step in range(2000, 200_001, 1000):
+        clock.t = 11.0 + (step - 1000) / 10_000  # then 10 000 steps/s
+        show(step)
+    lines = out.getvalue().splitlines()
+    assert lines[1] == "compiled in 11 s"
+    assert lines[2] == "step 51 000/200 000 (26 %), 10 000 steps/s, 15 s left"
+    assert lines[-1] == (
+        "step 200 000/200 000 (100 %), 10 000 steps/s, done in 31 s (11 s of it compiling)"
+    )
+
+
+def test_frames_are_counted_in_frames_with_a_decimal_rate():
+    out, clock = io.StringIO(), Clock()
+    show = ProgressBar(400, stream=out, interval=5.0, clock=clock, unit="frame")
+    clock.t = 6.0
+    show(21)
+    assert out.getvalue() == "frame 21/400 (5 %), 3.5 frames/s, 1 min 48 s left\n"
+
+
+COUNTER = """
+import numba
+
+@numba.njit(cache=True)
+def twice(x):
+    return 2 * x
+"""
+
+
+def test_a_kernel_needs_compiling_until_numba_caches_it(tmp_path):
+    (tmp_path / "kern.py").write_text(COUNTER)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1])\n"
+        "from kern import twice\n"
+        "from homeokinesis.experiment.progress import needs_compiling\n"
+        "before = needs_compiling(twice)\n"
+        "twice(2.0)\n"
+        "print(before, needs_compiling(twice))\n"
+    )
+
+    def ask() -> str:
+        run = subprocess.run(
+            [sys.executable, "-c", code, str(tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=True,
+        )
+        return run.stdout.strip()
+
+    assert ask() == "True False"  # a cold cache: compiled here, then known
+    assert ask() == "False False"  # the next process finds it on disk
+
+
+def test_the_controllers_compile_estimate(monkeypatch):
+    import numba
+
+    from homeokinesis.controllers.base import Kernel
+    from homeokinesis.experiment.progress import COMPILE_SECONDS, compile_estimate
+
+    @numba.njit  # no cache: compiled in every process, until it is called
+    def step_one(x):
+        return x + 1
+
+    class Ctrl:
+        def kernel(self):
+            return Kernel(step_one, None, None, None)
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.5, 0.5, 0.5))
+    assert compile_estimate([Ctrl(), Ctrl()]) == COMPILE_SECONDS
+    monkeypatch.setattr(os, "getloadavg", lambda: (8.0, 3.0, 1.0))  # busy: 4 a core
+    assert compile_estimate([Ctrl()]) == 4 * COMPILE_SECONDS
+    step_one(1)
+    assert compile_estimate([Ctrl()]) is None
+    assert compile_estimate([]) is None

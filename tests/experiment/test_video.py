@@ -1,7 +1,15 @@
 """Videos are rendered offscreen from the logged states."""
 
 import dataclasses
+import hashlib
+import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import imageio.v2 as imageio
 import mujoco
@@ -10,17 +18,24 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from homeokinesis.analysis.report import render_report
+from homeokinesis.cli import main
 from homeokinesis.controllers import RULES
+from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment import rundir
 from homeokinesis.experiment.config import build_config, scenario
 from homeokinesis.experiment.runner import Simulation
 from homeokinesis.experiment.video import (
+    Clip,
     FollowCamera,
     FrameRenderer,
     agent_roots,
+    plan_clips,
     render_video,
     smooth_both_ways,
     strip_height,
+    video_path,
+    write_video,
 )
 
 FAR = 100.0  # m: where the snake is late in a long run (it reaches 100 m by step 60 000)
@@ -166,7 +181,7 @@ def test_a_late_video_shows_the_robot_and_the_floor(snake_run, tmp_path):
 
 def test_the_overlay_writes_step_time_and_sensor_traces(snake_run, tmp_path):
     kw = {"seconds": 1.0, "speed": 1.0, "fps": 2, "width": 160, "height": 120, "start": 100}
-    plain = frames(render_video(snake_run, out=tmp_path / "plain.mp4", **kw))
+    plain = frames(render_video(snake_run, out=tmp_path / "plain.mp4", label=False, **kw))
     over = frames(render_video(snake_run, out=tmp_path / "over.mp4", overlay=True, **kw))
     strip = strip_height(120)
     assert strip % 8 == 0 and strip >= 32
@@ -187,3 +202,139 @@ def test_smoothing_both_ways_has_no_lag():
     step = smooth_both_ways((t > 5).astype(float), alpha=0.2)
     assert np.all(np.diff(step[:, 0]) >= 0) and abs(step[250, 0] - 0.5) < 0.1
     np.testing.assert_array_equal(smooth_both_ways(t, alpha=1.0), t)
+
+
+SMALL = {"fps": 20, "width": 96, "height": 64}
+
+
+def test_clips_at_the_documented_moments_joined_where_they_overlap():
+    moments = [("start", 0, 0.0), ("onset", 450, 0.25), ("middle", 100_000, 0.5)]
+    moments += [("end", 200_000, 1.0), ("set_param eps_c at step 150000", 150_000, 0.25)]
+    clips = plan_clips(moments, last_step=199_999, clip_steps=1000, max_steps=12_000)
+    assert clips == [
+        Clip(("start", "onset"), 0, 1200),  # the onset's clip starts 250 steps before it
+        Clip(("middle",), 99_500, 100_500),
+        Clip(("set_param eps_c at step 150000",), 149_750, 150_750),
+        Clip(("end",), 199_000, 200_000),
+    ]
+    # too many events for the budget: the clips shrink, then events are thinned evenly
+    many = moments[:4] + [(f"ev{k}", 10_000 * k, 0.25) for k in range(1, 16)]
+    clips = plan_clips(many, last_step=199_999, clip_steps=1000, max_steps=1400, min_clip_steps=200)
+    assert sum(c.last - c.first for c in clips) <= 1400
+    names = [m for c in clips for m in c.moments]
+    assert names[:2] == ["start", "onset"] and {"middle", "end"} <= set(names)
+    events = [int(n[2:]) for n in names if n.startswith("ev")]
+    assert events == [1, 8, 15]  # the first, the middle and the last of 15
+    # a short run: one clip holding every moment
+    [one] = plan_clips(moments[:4], last_step=299, clip_steps=1000, max_steps=12_000)
+    assert one == Clip(("start", "onset", "middle", "end"), 0, 300)
+
+
+def test_the_default_video_shows_the_whole_run_and_records_what(snake_run, tmp_path):
+    path = render_video(snake_run, out=tmp_path / "v.mp4", clip_seconds=0.5, **SMALL)
+    record = json.loads((tmp_path / "v.mp4.json").read_text())
+    assert record["video"] == "v.mp4"
+    assert [(c["moments"], c["first_step"], c["last_step"]) for c in record["clips"]] == [
+        (["start"], 0, 50),
+        (["middle"], 125, 175),
+        (["end"], 250, 300),
+    ]
+    video = frames(path)
+    assert len(video) == record["frames"] == 15  # 0.5 s at 2x and 20 fps: 5 a clip
+    assert record["shows"].startswith("It shows the run in 3 clips: start (steps 0-50")
+    # the label names the clip: the frames of the start and the end differ there
+    assert np.abs(video[0][:12].astype(int) - video[-1][:12].astype(int)).mean() > 3
+
+
+def digest(path):
+    return [hashlib.sha256(f.tobytes()).hexdigest() for f in frames(path)]
+
+
+@pytest.mark.slow  # two fresh interpreters load MuJoCo and the run: 5-16 s here
+def test_the_video_is_the_same_whatever_the_worker_count(snake_run, tmp_path):
+    kw = {"clip_seconds": 1.0, "overlay": True, **SMALL}
+    one = render_video(snake_run, out=tmp_path / "one.mp4", workers=1, **kw)
+    two = render_video(snake_run, out=tmp_path / "two.mp4", workers=2, **kw)
+    assert len(digest(one)) == 30
+    assert digest(one) == digest(two)
+    assert one.read_bytes() == two.read_bytes()
+
+
+def test_a_new_video_never_takes_an_existing_ones_place(tmp_path):
+    assert video_path(tmp_path) == tmp_path / "video.mp4"
+    (tmp_path / "video.mp4").write_bytes(b"old")
+    assert video_path(tmp_path) == tmp_path / "video-2.mp4"
+    (tmp_path / "video-2.mp4").write_bytes(b"old")
+    assert video_path(tmp_path) == tmp_path / "video-3.mp4"
+    assert video_path(tmp_path, overwrite=True) == tmp_path / "video.mp4"
+    with pytest.raises(HomeokinesisError, match="exists; --overwrite replaces it"):
+        video_path(tmp_path, tmp_path / "video-2.mp4")
+    assert video_path(tmp_path, tmp_path / "video-2.mp4", overwrite=True).name == "video-2.mp4"
+    with pytest.raises(HomeokinesisError, match="an .mp4 file"):
+        video_path(tmp_path, tmp_path / "clip.avi")
+
+
+def test_a_failure_mid_render_leaves_the_old_video_and_no_temporary_file(tmp_path):
+    out = tmp_path / "video.mp4"
+    write_video(out, [np.zeros((16, 16, 3), np.uint8)] * 3, fps=5, record={"shows": "old"})
+    before = out.read_bytes(), (tmp_path / "video.mp4.json").read_text()
+
+    def failing():
+        for k in range(10):
+            if k == 4:
+                raise KeyboardInterrupt
+            yield np.full((16, 16, 3), 200, np.uint8)
+
+    with pytest.raises(KeyboardInterrupt):
+        write_video(out, failing(), fps=5, record={"shows": "new"})
+    assert (out.read_bytes(), (tmp_path / "video.mp4.json").read_text()) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["video.mp4", "video.mp4.json"]
+    # a temporary folder left by a process that is gone (SIGKILL) goes with the next one
+    stale = tmp_path / ".video.mp4.999999999.part"
+    stale.mkdir()
+    (stale / "video.mp4").write_bytes(b"half")
+    write_video(out, [np.zeros((16, 16, 3), np.uint8)] * 2, fps=5)
+    assert not stale.exists() and len(frames(out)) == 2
+
+
+def test_ctrl_c_during_a_render_keeps_the_video_there(snake_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(snake_run, run)
+    args = ["--seconds", "1", "--speed", "1", "--fps", "10", "--width", "96", "--height", "64"]
+    assert main(["video", str(run), *args]) == 0
+    before = (run / "video.mp4").read_bytes()
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    long = ["--seconds", "3", "--fps", "25", "--width", "320", "--height", "240"]
+    long += ["--workers", "2", "--quiet"]  # the workers are stopped too
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "homeokinesis.cli", "video", str(run), "--overwrite", *long],
+        env=env,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while not list(run.glob(".video.mp4.*.part/video.mp4")) and time.monotonic() < deadline:
+        time.sleep(0.05)  # until the encoder has started on the new video
+    assert proc.poll() is None, proc.stderr.read()
+    os.kill(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1].startswith("homeokinesis: stopped")
+    assert (run / "video.mp4").read_bytes() == before
+    assert not list(run.glob(".*.part"))
+
+
+def test_the_video_command_keeps_a_video_and_the_report_says_what_it_shows(snake_run, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(snake_run, run)
+    args = ["--seconds", "1", "--speed", "1", "--fps", "5", "--width", "64", "--height", "48"]
+    assert main(["video", str(run), *args]) == 0
+    first = (run / "video.mp4").read_bytes()
+    assert main(["video", str(run), "--start", "100", *args]) == 0
+    assert (run / "video.mp4").read_bytes() == first  # kept
+    assert len(frames(run / "video-2.mp4")) == 5
+    assert main(["video", str(run), "--out", str(run / "video.mp4"), *args]) == 2  # refused
+    assert main(["video", str(run), "--start", "100", "--overwrite", *args]) == 0
+    assert (run / "video.mp4").read_bytes() != first
+    page = render_report(run)
+    assert "It shows steps 100-200, 1-2 s of the run, at 1x speed (1 s of video)." in page

@@ -466,9 +466,20 @@ def _video_html(videos: list[Path]) -> str:
         out.append(
             f'<figure><video src="{_href(path.name)}" controls preload="metadata" '
             f"playsinline></video><figcaption>{_link(path.name)} "
-            f"({_size(path.stat().st_size)})</figcaption></figure>"
+            f"({_size(path.stat().st_size)}). {_e(_video_shows(path))}</figcaption></figure>"
         )
     return "".join(out)
+
+
+def _video_shows(path: Path) -> str:
+    """The sentence saying what a video shows, from the record beside it
+    (``NAME.mp4.json``, written with the video); empty without one."""
+    try:
+        record = _read_json(path.with_name(path.name + ".json"))
+    except HomeokinesisError:  # a damaged record: the video is still worth showing
+        return ""
+    shows = record.get("shows") if isinstance(record, dict) else None
+    return shows if isinstance(shows, str) else ""
 
 
 def _logs_html(run_dir: Path) -> str:

@@ -342,7 +342,8 @@ def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation
     from homeokinesis.experiment.progress import progress_bar
 
     control.attach(sim)  # `homeokinesis set DIR key=value` reaches the run
-    show = progress_bar(until, sim.step) if progress else None
+    controllers = [a.controller for a in sim.agents]  # says so if they compile first
+    show = progress_bar(until, sim.step, controllers=controllers) if progress else None
     sim.keep_lock = True
     try:
         try:

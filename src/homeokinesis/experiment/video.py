@@ -4,21 +4,44 @@ The model is rebuilt exactly from the run's config; each frame sets ``qpos`` fro
 ``qpos{k}`` columns of the signals log (and replays the scenario's obstacle events),
 computes the kinematics and renders. Headless machines use ``MUJOCO_GL=egl``.
 
+What a video shows (:func:`plan_clips`): by default the whole run, in clips of
+``CLIP_SECONDS`` simulated seconds at documented moments: the **start** (from step 0),
+the motion **onset** (the robot's ``onset`` metric in metrics.json, a quarter of the clip
+before it), the **middle** of the run (centred), every scripted **event** (a quarter
+before it) and the **end** (up to the last logged step). Clips that overlap are joined;
+the video lasts at most ``MAX_VIDEO_SECONDS`` (the clips shrink, then events are thinned
+evenly). Each frame carries the step, the simulated time and the moment it belongs to.
+With ``start`` or ``seconds`` given, one stretch from ``start`` instead. What was shown
+is recorded beside the video in ``NAME.mp4.json`` (:func:`video_record`), which the
+report reads.
+
+A video is written to a hidden temporary file beside its target and renamed over it
+only once complete: a render stopped by Ctrl-C, SIGTERM or an error leaves whatever was
+there before, and no temporary file. :func:`video_path` never picks an existing video
+unless asked. Frames are rendered in worker processes (each with its own OpenGL
+context; the parent encodes them in order), and every frame is a function of the run's
+files alone, so the video is the same whatever the worker count.
+
 The camera follows the agents' own bodies: it looks at the midpoint of the agents'
 centres of mass (each agent's root bodies, found by its prefix) from the world config's
 distance, elevation and azimuth, and backs away when the agents spread out of view. Its
-path is computed for all frames first and smoothed forwards and backwards, so it neither
-jitters nor lags. The floor planes and the world's lights move with the camera in the
-rendered scene only (the floor by whole periods of its texture, so the checker stays
-put): floor and shadows are drawn wherever the robots go, and the physics model is
-untouched.
+path is computed per clip for all its frames first and smoothed forwards and backwards,
+so it neither jitters nor lags. The floor planes and the world's lights move with the
+camera in the rendered scene only (the floor by whole periods of its texture, so the
+checker stays put): floor and shadows are drawn wherever the robots go, and the physics
+model is untouched.
 """
 
 from __future__ import annotations
 
+import contextlib
+import dataclasses
+import itertools
+import json
 import math
+import os
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +54,17 @@ from homeokinesis.errors import HomeokinesisError
 SMOOTHING_S = 0.5
 #: the agents fill at most 1 / FIT_MARGIN of the picture's half-width and half-height
 FIT_MARGIN = 1.2
+#: simulated time of one clip of the default video, s
+CLIP_SECONDS = 10.0
+#: the longest default video, s of video
+MAX_VIDEO_SECONDS = 60.0
+#: the shortest clip the default video shrinks its clips to before it drops events, s
+MIN_CLIP_SECONDS = 2.0
+#: largest shadow map, texels a side: MuJoCo's default 4096 costs a software renderer
+#: (EGL on llvmpipe) a third of each frame and looks the same at 640 x 480 (measured)
+SHADOW_SIZE = 2048
+#: frames a worker renders per task
+CHUNK_FRAMES = 10
 _TAB10 = (
     (31, 119, 180),
     (255, 127, 14),
@@ -45,114 +79,641 @@ _TAB10 = (
 )
 
 
+@dataclasses.dataclass(frozen=True)
+class Clip:
+    """A stretch of a run a video shows.
+
+    Attributes:
+        moments: what it was chosen for (``start``, ``onset``, ``middle``, an event,
+            ``end``); empty for a stretch asked for by ``start``/``seconds``.
+        first: its first control step.
+        last: the control step it ends at (its frames lie in ``[first, last)``).
+    """
+
+    moments: tuple[str, ...]
+    first: int
+    last: int
+
+
+def plan_clips(
+    moments: Sequence[tuple[str, int, float]],
+    *,
+    last_step: int,
+    clip_steps: int,
+    max_steps: int,
+    min_clip_steps: int = 1,
+) -> list[Clip]:
+    """The clips of a video showing ``moments`` of a run, joined where they overlap.
+
+    Args:
+        moments: (name, control step, lead) per moment: its clip starts ``lead *
+            clip_steps`` before the step (0: from it, 0.5: centred, 1: up to it).
+            The first four (start, onset, middle, end where present) are always kept;
+            later ones (events) are thinned evenly when they do not fit.
+        last_step: the run's last logged step; clips are moved inside ``[0, last_step]``.
+        clip_steps: control steps of one clip.
+        max_steps: control steps all clips together may show.
+        min_clip_steps: clips shrink down to this before moments are dropped.
+
+    Returns:
+        The clips in step order, none overlapping.
+    """
+    kept = list(moments)
+    keep_always = min(4, len(kept))
+    while len(kept) > keep_always and len(kept) * min_clip_steps > max_steps:
+        extra = kept[keep_always:]
+        n = max(0, max_steps // max(1, min_clip_steps) - keep_always)
+        idx = np.unique(np.linspace(0, len(extra) - 1, n).round().astype(int)) if n else []
+        kept = kept[:keep_always] + [extra[i] for i in idx]
+    length = max(1, min(clip_steps, max_steps // max(1, len(kept)), last_step + 1))
+    spans = []
+    for name, step, lead in kept:
+        first = round(step - lead * length)
+        first = min(max(0, first), max(0, last_step + 1 - length))
+        spans.append((first, first + length, name))
+    spans.sort(key=lambda s: s[0])  # stable: joined moments keep their order
+    clips: list[list[Any]] = []
+    for first, last, name in spans:
+        if clips and first <= clips[-1][1]:
+            clips[-1][1] = max(clips[-1][1], last)
+            if name not in clips[-1][2]:
+                clips[-1][2].append(name)
+        else:
+            clips.append([first, last, [name]])
+    return [Clip(tuple(names), first, last) for first, last, names in clips]
+
+
+def run_moments(run_dir: Path, cfg: Any, last_step: int) -> list[tuple[str, int, float]]:
+    """The moments the default video shows (see the module docstring), as
+    :func:`plan_clips` takes them: start, onset (if metrics.json has it), middle, end,
+    then the scripted events within the log."""
+    from homeokinesis.robots.registry import robot_entry
+
+    moments: list[tuple[str, int, float]] = [("start", 0, 0.0)]
+    onset_key = dict(robot_entry(cfg.robot).summary).get("onset")
+    metrics_path = Path(run_dir) / "metrics.json"
+    if onset_key and metrics_path.is_file():
+        value: Any = json.loads(metrics_path.read_text())
+        for part in onset_key.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+        if isinstance(value, (int, float)) and 0 <= value <= last_step:
+            moments.append(("onset", int(value), 0.25))
+    moments += [("middle", (last_step + 1) // 2, 0.5), ("end", last_step + 1, 1.0)]
+    for e in sorted(cfg.events, key=lambda e: e.step):
+        if 0 < e.step <= last_step:
+            what = f"{e.kind} {e.target}".strip()
+            moments.append((f"{what} at step {e.step}", e.step, 0.25))
+    return moments
+
+
+def shown_clips(
+    run_dir: Path,
+    cfg: Any,
+    last_step: int,
+    *,
+    start: int | None,
+    seconds: float | None,
+    clip_seconds: float,
+    speed: float,
+) -> list[Clip]:
+    """What a video of the run shows: with ``start`` and ``seconds`` both None the
+    default clips (:func:`run_moments`, :func:`plan_clips`, at most
+    ``MAX_VIDEO_SECONDS`` of video at ``speed``), else ``seconds`` (default 60) of
+    simulated time from step ``start`` (default 0), cut at the log's ``last_step``."""
+    dt = cfg.control_interval
+    if start is None and seconds is None:
+        return plan_clips(
+            run_moments(run_dir, cfg, last_step),
+            last_step=last_step,
+            clip_steps=max(1, round(clip_seconds / dt)),
+            max_steps=max(1, round(MAX_VIDEO_SECONDS * speed / dt)),
+            min_clip_steps=max(1, round(MIN_CLIP_SECONDS / dt)),
+        )
+    first = int(start or 0)
+    span = 60.0 if seconds is None else seconds
+    return [Clip((), first, min(first + max(1, round(span / dt)), last_step + 1))]
+
+
+def frame_rows(
+    steps: np.ndarray, clips: Sequence[Clip], *, step_seconds: float, speed: float, fps: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The log rows the frames show: both video paths (ours and Gymnasium's) use this.
+
+    Frame ``k`` of a clip shows simulated time ``k * speed / fps`` after its first
+    step; a clip of ``last - first`` steps gets ``round((last - first) * step_seconds /
+    speed * fps)`` frames (at least one), none beyond the log's last step.
+
+    Args:
+        steps: (T,) the logged control steps, increasing.
+        clips: what is shown (:func:`plan_clips`).
+        step_seconds: simulated time of one control step, s.
+        speed: simulated seconds per video second.
+        fps: video frames per second.
+
+    Returns:
+        rows (n_frames,) into the log and, per frame, the index of its clip (n_frames,).
+
+    Raises:
+        HomeokinesisError: no frame falls inside the log.
+    """
+    rows, which = [], []
+    for c, clip in enumerate(clips):
+        n = max(1, round((clip.last - clip.first) * step_seconds / speed * fps))
+        wanted = clip.first + np.arange(n) * (speed / fps) / step_seconds
+        wanted = wanted[wanted <= steps[-1]]
+        r = np.minimum(np.searchsorted(steps, wanted.astype(np.int64)), len(steps) - 1)
+        rows.append(r)
+        which.append(np.full(len(r), c))
+    out = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    if len(out) == 0:
+        first = clips[0].first if clips else 0
+        raise HomeokinesisError(
+            f"no logged steps from step {first} on (the log ends at {int(steps[-1])})"
+        )
+    return out.astype(np.int64), np.concatenate(which).astype(np.int64)
+
+
+def video_path(run_dir: Path, out: Path | str | None = None, *, overwrite: bool = False) -> Path:
+    """Where a new video of ``run_dir`` goes, never over an existing one unless asked.
+
+    Args:
+        run_dir: the run directory.
+        out: the file asked for (``--out``); an existing one is refused without
+            ``overwrite``.
+        overwrite: replace ``out`` (or ``video.mp4``) if it exists.
+
+    Returns:
+        ``out``; else ``run_dir/video.mp4`` if it is free (or ``overwrite``), else the
+        first free ``video-2.mp4``, ``video-3.mp4``, ... (the report shows them all).
+
+    Raises:
+        HomeokinesisError: ``out`` exists and ``overwrite`` is not set, or is no .mp4.
+    """
+    if out is not None:
+        out = Path(out)
+        if out.suffix.lower() != ".mp4":
+            raise HomeokinesisError(f"--out {out}: a video is an .mp4 file; name one")
+        if out.exists() and not overwrite:
+            raise HomeokinesisError(
+                f"{out} exists; --overwrite replaces it, or --out names another file"
+            )
+        return out
+    default = Path(run_dir) / "video.mp4"
+    if overwrite or not default.exists():
+        return default
+    for k in itertools.count(2):
+        candidate = Path(run_dir) / f"video-{k}.mp4"
+        if not candidate.exists():
+            return candidate
+    raise AssertionError("unreachable")  # itertools.count never ends
+
+
+def video_record(
+    clips: Sequence[Clip], *, step_seconds: float, speed: float, fps: float, frames: int
+) -> dict[str, Any]:
+    """What a video shows, as written beside it (``NAME.mp4.json``): speed, fps, frames,
+    length (s of video) and per clip its moments, steps and simulated times (s)."""
+    length = frames / fps
+
+    def span(c: Clip) -> str:
+        return (
+            f"steps {_spaced(c.first)}-{_spaced(c.last)}, "
+            f"{_seconds(c.first * step_seconds)}-{_seconds(c.last * step_seconds)} s"
+        )
+
+    if len(clips) == 1 and not clips[0].moments:
+        shows = f"It shows {span(clips[0])} of the run"
+    else:
+        parts = [f"{' and '.join(c.moments)} ({span(c)})" for c in clips]
+        n = f"{len(clips)} clips" if len(clips) > 1 else "one clip"
+        shows = f"It shows the run in {n}: " + "; ".join(parts)
+    shows += f", at {speed:g}x speed ({_seconds(length)} s of video)."
+    return {
+        "shows": shows,
+        "speed": speed,
+        "fps": fps,
+        "frames": int(frames),
+        "seconds": round(length, 3),
+        "clips": [
+            {
+                "moments": list(c.moments),
+                "first_step": c.first,
+                "last_step": c.last,
+                "from_s": round(c.first * step_seconds, 3),
+                "to_s": round(c.last * step_seconds, 3),
+            }
+            for c in clips
+        ],
+    }
+
+
+def write_video(
+    out: Path,
+    frames: Iterable[np.ndarray],
+    *,
+    fps: float,
+    record: dict[str, Any] | None = None,
+) -> Path:
+    """Encode ``frames`` (each (h, w, 3) uint8) to the mp4 ``out``, atomically.
+
+    The video goes to a hidden folder ``.NAME.PID.part`` beside ``out`` and is renamed
+    over it once complete, then ``record`` goes to ``NAME.mp4.json`` the same way: an
+    interrupt or error (raised while ``frames`` is consumed, or by the encoder) leaves
+    what was at ``out`` and removes the folder. Stale folders of ``out`` (their process
+    is gone, e.g. killed with SIGKILL) are removed first.
+    """
+    import shutil
+
+    import imageio.v2 as imageio
+
+    out = Path(out)
+    for stale in out.parent.glob(f".{glob_escape(out.name)}.*.part"):
+        pid = stale.name[len(out.name) + 2 : -len(".part")]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(stale, ignore_errors=True)
+    # a folder of its own: the report and the tests look for *.mp4 in the run directory
+    work = out.with_name(f".{out.name}.{os.getpid()}.part")
+    work.mkdir()
+    tmp, side = work / out.name, out.with_name(out.name + ".json")
+    try:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=8) as w:
+            for frame in frames:
+                w.append_data(frame)
+        if record is not None:
+            (work / side.name).write_text(
+                json.dumps({"video": out.name, **record}, indent=1) + "\n"
+            )
+        os.replace(tmp, out)
+        if record is not None:
+            os.replace(work / side.name, side)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return out
+
+
+def _spaced(n: int) -> str:
+    return f"{int(n):,}".replace(",", " ")
+
+
+def _seconds(t: float) -> str:
+    """Simulated seconds for people: 13.4, 995, 2 000."""
+    return _spaced(round(t)) if t >= 100 or t == round(t) else f"{t:.1f}"
+
+
+def glob_escape(name: str) -> str:
+    """``name`` with glob's special characters taken literally."""
+    return re.sub(r"([*?\[])", r"[\1]", name)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def render_video(
     run_dir: Path,
     *,
     out: Path | None = None,
-    start: int = 0,
-    seconds: float = 60.0,
+    start: int | None = None,
+    seconds: float | None = None,
+    clip_seconds: float = CLIP_SECONDS,
     speed: float = 2.0,
     fps: int = 25,
     width: int = 640,
     height: int = 480,
     overlay: bool = False,
+    label: bool = True,
     trace_window: float = 10.0,
+    workers: int | None = None,
+    progress: bool = False,
 ) -> Path:
-    """Render ``seconds`` of simulated time from control step ``start`` to an mp4.
+    """Render a run to an mp4: by default the whole run in clips (module docstring).
 
     Args:
         run_dir: the run directory.
-        out: the mp4 path (default run_dir/video.mp4).
-        start: first control step shown.
-        seconds: simulated time shown, s (the video lasts ``seconds / speed``).
+        out: the mp4 path (default run_dir/video.mp4); replaced once the new video is
+            complete (choose it with :func:`video_path` to keep an existing one).
+        start: with ``seconds``: one stretch from this control step instead of clips.
+        seconds: simulated time of that stretch, s (default 60 when ``start`` is given).
+        clip_seconds: simulated time of one clip of the default video, s.
         speed: simulated seconds per video second.
         fps: video frames per second.
         width, height: size of the rendered picture, pixels.
-        overlay: write the step and the simulated time on the picture and add a strip
-            below it (:func:`strip_height` rows) with every agent's sensor values ``x``.
+        overlay: add a strip below the picture (:func:`strip_height` rows) with every
+            agent's sensor values ``x``.
+        label: write the step, the simulated time and the clip's moment on the picture.
         trace_window: simulated time the strip shows around the current step, s.
+        workers: processes rendering frames (default: 2 where the machine has 2 cores
+            and the video has at least 100 frames, else 1, in this process).
+        progress: show frames done and time left on stderr.
 
     Returns:
         The path of the video.
     """
-    import imageio.v2 as imageio
-
-    from homeokinesis.analysis.logs import read_meta, read_stream
-    from homeokinesis.experiment.rundir import read_config
-    from homeokinesis.experiment.runner import Simulation
-
     run_dir = Path(run_dir)
-    cfg = read_config(run_dir)
-    meta = read_meta(run_dir)
-    prefixes = [a["prefix"] for a in meta.get("agents", [])]
-    nq_cols = [c for c in meta["signal_columns"] if c.startswith("qpos")]
-    x_cols = {
-        p: [c for c in meta["signal_columns"] if re.fullmatch(rf"{re.escape(p)}/x\d+", c)]
-        for p in prefixes
+    options = {
+        "start": start,
+        "seconds": seconds,
+        "clip_seconds": clip_seconds,
+        "speed": speed,
+        "fps": fps,
+        "width": width,
+        "height": height,
+        "overlay": overlay,
+        "label": label,
+        "trace_window": trace_window,
     }
-    wanted_cols = [*nq_cols, *(c for cs in x_cols.values() for c in cs)] if overlay else nq_cols
-    cols = read_stream(run_dir, "signals", ["step", *wanted_cols])
-    steps = cols["step"]
-    qpos = np.stack([cols[c] for c in nq_cols], axis=1)
-    dt_step = cfg.control_interval
-    # frame k shows simulated time k * speed / fps after start; seconds / speed * fps frames
-    wanted = start + np.arange(0.0, round(seconds / speed * fps)) * (speed / fps) / dt_step
-    wanted = wanted[wanted <= steps[-1]]
-    if len(wanted) == 0:
-        raise HomeokinesisError(
-            f"no logged steps from step {start} on (the log ends at {int(steps[-1])})"
-        )
-    rows = np.searchsorted(steps, wanted.astype(np.int64))
-    rows = np.minimum(rows, len(steps) - 1)
-
-    sim = Simulation(cfg, None)
-    model, data = sim.model, sim.data
-    world = cfg.world
-    view = FollowCamera(
-        model,
-        agent_roots(model, prefixes),
-        distance=world.camera_distance,
-        elevation=world.camera_elevation,
-        azimuth=world.camera_azimuth,
-        aspect=width / height,
-    )
-    lookat, distance = view.path(data, qpos[rows], frame_dt=speed / fps)
-    renderer = FrameRenderer(model, data, width=width, height=height, view=view)
-    renderer.fit_scenery(distance, lookat)
-
-    strip = strip_height(height) if overlay else 0
-    painter = (
-        TraceOverlay(
-            steps,
-            [np.stack([cols[c] for c in x_cols[p]], axis=1) for p in prefixes if x_cols[p]],
-            [p for p in prefixes if x_cols[p]],
-            step_seconds=dt_step,
-            window_steps=max(2, round(trace_window / dt_step)),
-            width=width,
-            strip=strip,
-            span=(int(steps[rows[0]]), int(steps[rows[-1]])),
-        )
-        if overlay
-        else None
-    )
-    events = sorted((e for e in cfg.events if e.kind.endswith("obstacle")), key=lambda e: e.step)
-    applied = 0
+    frames = VideoFrames(run_dir, **options)
+    n = frames.count
+    if workers is None:
+        workers = min(2, os.cpu_count() or 1) if n >= 100 else 1
+    workers = max(1, min(int(workers), math.ceil(n / CHUNK_FRAMES)))
     out = Path(out) if out is not None else run_dir / "video.mp4"
-    frame = np.zeros((height + strip, width, 3), dtype=np.uint8)
-    with (
-        renderer,
-        imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as w,
-    ):
-        for k, r in enumerate(rows):
-            step = int(steps[r])
-            while applied < len(events) and events[applied].step <= step:
-                sim._apply_model_event(events[applied])
-                applied += 1
-            renderer.render(qpos[r], lookat[k], distance[k], out=frame[:height])
-            if painter is not None:
-                painter.draw(frame, step, height)
-            w.append_data(frame)
+    show = None
+    if progress:
+        from homeokinesis.experiment.progress import ProgressBar
+
+        show = ProgressBar(n, unit="frame")
+
+    def counted(it: Iterable[np.ndarray]) -> Iterator[np.ndarray]:
+        for k, frame in enumerate(it, 1):
+            yield frame
+            if show is not None:
+                show(k)
+
+    try:
+        with contextlib.ExitStack() as stack:
+            if workers == 1:
+                stack.enter_context(frames)
+                it: Iterable[np.ndarray] = frames.iter_frames()
+            else:
+                frames.close()  # the workers build their own
+                it = stack.enter_context(_frames_from_workers(run_dir, options, frames, workers))
+            write_video(out, counted(it), fps=fps, record=frames.record())
+    finally:
+        if show is not None:
+            show.close()
     return out
+
+
+@contextlib.contextmanager
+def _frames_from_workers(
+    run_dir: Path, options: dict[str, Any], frames: VideoFrames, workers: int
+) -> Iterator[Iterator[np.ndarray]]:
+    """The frames, in order, rendered by ``workers`` fresh interpreters.
+
+    Worker ``w`` renders chunks ``w, w + workers, ...`` of ``CHUNK_FRAMES`` frames and
+    writes them, raw, to its stdout; the frames are read back chunk by chunk in order
+    (a worker waits while its pipe is full). Fresh interpreters, not forked ones: a
+    fork would inherit the parent's threads and OpenGL state, and multiprocessing's
+    spawn would re-run an unguarded ``__main__`` script of the caller.
+    """
+    import subprocess
+    import sys
+    import tempfile
+
+    import homeokinesis
+
+    env = dict(os.environ)
+    package_root = str(Path(homeokinesis.__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+    env.setdefault("LP_NUM_THREADS", "1")  # one renderer thread each: they share the cores
+    spec = json.dumps({"run_dir": str(run_dir), "options": options, "workers": workers})
+    procs, logs = [], []
+    try:
+        for w in range(workers):
+            log = tempfile.TemporaryFile()
+            logs.append(log)
+            procs.append(
+                subprocess.Popen(
+                    [sys.executable, "-c", _WORKER_CODE, spec, str(w)],
+                    stdout=subprocess.PIPE,
+                    stderr=log,
+                    stdin=subprocess.DEVNULL,
+                    env=env,
+                )
+            )
+        yield _read_chunks(frames, procs, logs)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()  # an interrupt or an error here: stop the workers now
+            proc.wait()
+            if proc.stdout is not None:
+                proc.stdout.close()
+        for log in logs:
+            log.close()
+
+
+def _read_chunks(frames: VideoFrames, procs: list[Any], logs: list[Any]) -> Iterator[np.ndarray]:
+    shape = (frames.height + frames.strip, frames.width, 3)
+    size = int(np.prod(shape))
+    for c, k in enumerate(range(0, frames.count, CHUNK_FRAMES)):
+        n = min(frames.count, k + CHUNK_FRAMES) - k
+        proc = procs[c % len(procs)]
+        data = proc.stdout.read(n * size)
+        if len(data) != n * size:
+            proc.wait()
+            log = logs[c % len(procs)]
+            log.seek(0)
+            lines = log.read().decode(errors="replace").strip().splitlines()
+            raise HomeokinesisError(
+                f"a video worker stopped at frame {k} (exit status {proc.returncode}): "
+                + (lines[-1] if lines else "no message")
+            )
+        yield from np.frombuffer(data, np.uint8).reshape(n, *shape)
+
+
+_WORKER_CODE = "from homeokinesis.experiment.video import _worker_main; _worker_main()"
+
+
+def _worker_main() -> None:
+    """A render worker (see :func:`_frames_from_workers`): argv is the job's JSON and
+    this worker's index."""
+    import signal
+    import sys
+
+    # Ctrl-C reaches the whole process group: the parent alone handles it (and stops
+    # the workers)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    spec, w = json.loads(sys.argv[1]), int(sys.argv[2])
+    frames = VideoFrames(Path(spec["run_dir"]), **spec["options"])
+    out = sys.stdout.buffer
+    with frames:
+        step = CHUNK_FRAMES * spec["workers"]
+        for k in range(w * CHUNK_FRAMES, frames.count, step):
+            block = frames.render(k, min(frames.count, k + CHUNK_FRAMES))
+            try:
+                out.write(block.tobytes())
+                out.flush()
+            except BrokenPipeError:  # the parent has gone: nothing more to do
+                os._exit(0)
+
+
+class VideoFrames:
+    """A run's video frames, each a function of the run's files alone.
+
+    Everything (the clips, the log rows, the camera path) is computed at construction
+    from the run directory, so any process makes the same frames; :meth:`render`
+    renders any range of them. Takes the arguments of :func:`render_video` (less
+    ``out``, ``workers`` and ``progress``).
+    """
+
+    def __init__(
+        self,
+        run_dir: Path,
+        *,
+        start: int | None = None,
+        seconds: float | None = None,
+        clip_seconds: float = CLIP_SECONDS,
+        speed: float = 2.0,
+        fps: int = 25,
+        width: int = 640,
+        height: int = 480,
+        overlay: bool = False,
+        label: bool = True,
+        trace_window: float = 10.0,
+    ) -> None:
+        from homeokinesis.analysis.logs import read_meta, read_stream
+        from homeokinesis.experiment.rundir import read_config
+
+        self.run_dir = Path(run_dir)
+        cfg = self.cfg = read_config(self.run_dir)
+        meta = read_meta(self.run_dir)
+        prefixes = [a["prefix"] for a in meta.get("agents", [])]
+        self.nq_cols = [c for c in meta["signal_columns"] if c.startswith("qpos")]
+        x_cols = {
+            p: [c for c in meta["signal_columns"] if re.fullmatch(rf"{re.escape(p)}/x\d+", c)]
+            for p in prefixes
+        }
+        wanted_cols = (
+            [*self.nq_cols, *(c for cs in x_cols.values() for c in cs)] if overlay else self.nq_cols
+        )
+        cols = read_stream(self.run_dir, "signals", ["step", *wanted_cols])
+        steps = self.steps = cols["step"]
+        self.qpos = np.stack([cols[c] for c in self.nq_cols], axis=1)
+        dt = self.step_seconds = cfg.control_interval
+        self.speed, self.fps = speed, fps
+        self.width, self.height = width, height
+        self.clips = shown_clips(
+            self.run_dir,
+            cfg,
+            int(steps[-1]),
+            start=start,
+            seconds=seconds,
+            clip_seconds=clip_seconds,
+            speed=speed,
+        )
+        self.rows, self.clip_of = frame_rows(
+            steps, self.clips, step_seconds=dt, speed=speed, fps=fps
+        )
+        self.count = len(self.rows)
+        self._prefixes = prefixes
+        self._build_scene()
+        self.strip = strip_height(height) if overlay else 0
+        self.painter = (
+            TraceOverlay(
+                steps,
+                [np.stack([cols[c] for c in x_cols[p]], axis=1) for p in prefixes if x_cols[p]],
+                [p for p in prefixes if x_cols[p]],
+                step_seconds=dt,
+                window_steps=max(2, round(trace_window / dt)),
+                width=width,
+                strip=self.strip,
+                span=(int(steps[self.rows[0]]), int(steps[self.rows[-1]])),
+            )
+            if overlay
+            else None
+        )
+        self.label = StepLabel(width, step_seconds=dt) if label or overlay else None
+
+    def _build_scene(self) -> None:
+        """The world (its obstacles as at step 0), the camera path and the renderer."""
+        from homeokinesis.experiment.runner import Simulation
+
+        cfg = self.cfg
+        sim = Simulation(cfg, None)
+        self.world, model, data = sim.world, sim.model, sim.data
+        model.vis.quality.shadowsize = min(model.vis.quality.shadowsize, SHADOW_SIZE)
+        view = FollowCamera(
+            model,
+            agent_roots(model, self._prefixes),
+            distance=cfg.world.camera_distance,
+            elevation=cfg.world.camera_elevation,
+            azimuth=cfg.world.camera_azimuth,
+            aspect=self.width / self.height,
+        )
+        # one smoothed path per clip: the camera cuts between clips, as the video does
+        looks, dists = [], []
+        for c in range(len(self.clips)):
+            shown = self.rows[self.clip_of == c]
+            if len(shown):
+                look, dist = view.path(data, self.qpos[shown], frame_dt=self.speed / self.fps)
+                looks.append(look)
+                dists.append(dist)
+        self.lookat, self.distance = np.concatenate(looks), np.concatenate(dists)
+        self.renderer = FrameRenderer(model, data, width=self.width, height=self.height, view=view)
+        self.renderer.fit_scenery(self.distance, self.lookat)
+        self._events = sorted(
+            (e for e in cfg.events if e.kind.endswith("obstacle")), key=lambda e: e.step
+        )
+        self._applied = 0
+        self._next = 0  # the frame after the last one rendered
+
+    def render(self, first: int, last: int) -> np.ndarray:
+        """Frames ``first`` to ``last`` (exclusive): (last - first, height + strip,
+        width, 3) uint8."""
+        if first < self._next:  # going back: the obstacles as they were, from step 0
+            self.renderer.close()
+            self._build_scene()
+        out = np.zeros((last - first, self.height + self.strip, self.width, 3), np.uint8)
+        for k in range(first, last):
+            r = self.rows[k]
+            step = int(self.steps[r])
+            while self._applied < len(self._events) and self._events[self._applied].step <= step:
+                self.world.apply_model_event(self._events[self._applied])
+                self._applied += 1
+            frame = out[k - first]
+            self.renderer.render(
+                self.qpos[r], self.lookat[k], self.distance[k], out=frame[: self.height]
+            )
+            if self.label is not None:
+                moments = self.clips[self.clip_of[k]].moments
+                self.label.draw(frame[: self.height], step, ", ".join(moments))
+            if self.painter is not None:
+                self.painter.draw(frame, step, self.height)
+        self._next = last
+        return out
+
+    def iter_frames(self, chunk: int = CHUNK_FRAMES) -> Iterator[np.ndarray]:
+        """Every frame in order, rendered here."""
+        for k in range(0, self.count, chunk):
+            yield from self.render(k, min(self.count, k + chunk))
+
+    def record(self) -> dict[str, Any]:
+        """What the video shows (:func:`video_record`)."""
+        return video_record(
+            self.clips,
+            step_seconds=self.step_seconds,
+            speed=self.speed,
+            fps=self.fps,
+            frames=self.count,
+        )
+
+    def close(self) -> None:
+        """Free the OpenGL context (safe to call more than once)."""
+        self.renderer.close()
+
+    def __enter__(self) -> VideoFrames:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def strip_height(height: int) -> int:
@@ -481,7 +1042,7 @@ def _view_reach(view: FollowCamera, distance: float, height: float, far: float) 
 
 
 class TraceOverlay:
-    """The step and the simulated time on the picture, the agents' sensor traces below.
+    """The agents' sensor traces in a strip below the picture.
 
     The traces are drawn with Pillow (a dependency of imageio and matplotlib) straight
     into the frame: about a millisecond per frame, where a matplotlib figure takes tens.
@@ -509,7 +1070,7 @@ class TraceOverlay:
         strip: int,
         span: tuple[int, int],
     ) -> None:
-        from PIL import Image, ImageDraw, ImageFont
+        from PIL import Image, ImageDraw, ImageFont  # Pillow: a dependency of imageio
 
         self.steps, self.traces, self.names = steps, list(traces), list(names)
         self.step_seconds, self.window = step_seconds, window_steps
@@ -525,12 +1086,10 @@ class TraceOverlay:
         self._strip = Image.new("RGB", (width, max(strip, 1)))
         self._draw = ImageDraw.Draw(self._strip)
         self._font = _font(ImageFont, max(9, strip // 9))
-        self._big = _font(ImageFont, max(10, int(width / 40)))
 
     def draw(self, frame: np.ndarray, step: int, picture_height: int) -> None:
-        """Draw onto ``frame`` (picture_height + strip, width, 3) at control ``step``."""
-        steps = f"{step:,}".replace(",", " ")
-        self._label(frame[:picture_height], f"step {steps}   t = {step * self.step_seconds:.2f} s")
+        """Draw the strip of ``frame`` (picture_height + strip, width, 3) at control
+        ``step``."""
         if self.strip <= 0:
             return
         d = self._draw
@@ -561,9 +1120,30 @@ class TraceOverlay:
         d.line((w / 2, 0, w / 2, h), fill=(235, 235, 235))
         frame[picture_height:] = np.asarray(self._strip)
 
-    def _label(self, picture: np.ndarray, text: str) -> None:
-        """Write ``text`` at the top left of ``picture``, white with a dark outline."""
-        font = self._big
+
+class StepLabel:
+    """The step, the simulated time and a note, white with a dark outline, at the top
+    left of a picture (Pillow's own font, ``width / 40`` pixels high).
+
+    Args:
+        width: picture width, pixels.
+        step_seconds: simulated time of one control step, s.
+    """
+
+    def __init__(self, width: int, *, step_seconds: float) -> None:
+        from PIL import Image, ImageDraw, ImageFont
+
+        self._Image, self._ImageDraw = Image, ImageDraw
+        self.step_seconds = step_seconds
+        self._font = _font(ImageFont, max(10, int(width / 40)))
+
+    def draw(self, picture: np.ndarray, step: int, note: str = "") -> None:
+        """Write control ``step``, its time and ``note`` onto ``picture`` (h, w, 3)."""
+        steps = f"{step:,}".replace(",", " ")
+        text = f"step {steps}   t = {step * self.step_seconds:.2f} s"
+        if note:
+            text += f"   {note}"
+        font = self._font
         _, _, x1, y1 = font.getbbox(text, stroke_width=2)
         w, h = min(picture.shape[1], x1 + 8), min(picture.shape[0], y1 + 6)
         patch = self._Image.fromarray(picture[:h, :w])

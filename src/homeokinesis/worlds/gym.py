@@ -419,20 +419,26 @@ def render_gym_video(
     run_dir: Path,
     *,
     out: Path | None = None,
-    start: int = 0,
-    seconds: float = 60.0,
+    start: int | None = None,
+    seconds: float | None = None,
+    clip_seconds: float | None = None,
     speed: float = 2.0,
     fps: int = 25,
     width: int = 640,
     height: int = 480,
+    progress: bool = False,
     **_: Any,
 ) -> Path:
     """A video of a run of a MuJoCo-based environment, from the logged ``qpos``, each
-    frame rendered by the environment's own ``render()`` (its camera, its scene)."""
-    import imageio.v2 as imageio
+    frame rendered by the environment's own ``render()`` (its camera, its scene).
+
+    It shows what :func:`homeokinesis.experiment.video.render_video` shows (by default
+    clips of the whole run, else ``seconds`` from ``start``), written the same way (a
+    temporary file renamed once complete, what it shows in ``NAME.mp4.json``)."""
     import mujoco
 
     from homeokinesis.analysis.logs import read_meta, read_stream
+    from homeokinesis.experiment import video
     from homeokinesis.experiment.rundir import read_config
 
     run_dir = Path(run_dir)
@@ -447,14 +453,17 @@ def render_gym_video(
     cols = read_stream(run_dir, "signals", ["step", *qcols])
     steps = cols["step"]
     qpos = np.stack([cols[c] for c in qcols], axis=1)
-    # ``seconds`` of simulated time, shown at ``speed`` simulated seconds per video second
-    wanted = start + np.arange(0.0, seconds / speed * fps) * (speed / fps) / cfg.control_interval
-    wanted = wanted[wanted <= steps[-1]]
-    if len(wanted) == 0:
-        raise HomeokinesisError(
-            f"no logged steps from step {start} on (the log ends at {int(steps[-1])})"
-        )
-    rows = np.minimum(np.searchsorted(steps, wanted.astype(np.int64)), len(steps) - 1)
+    dt = cfg.control_interval
+    clips = video.shown_clips(
+        run_dir,
+        cfg,
+        int(steps[-1]),
+        start=start,
+        seconds=seconds,
+        clip_seconds=video.CLIP_SECONDS if clip_seconds is None else clip_seconds,
+        speed=speed,
+    )
+    rows, _ = video.frame_rows(steps, clips, step_seconds=dt, speed=speed, fps=fps)
     try:
         env = make_env(cfg.body, render_mode="rgb_array", width=width, height=height)
     except Exception:
@@ -462,13 +471,26 @@ def render_gym_video(
     env.reset(seed=0)
     unwrapped = env.unwrapped
     out = Path(out) if out is not None else run_dir / "video.mp4"
+    show = None
+    if progress:
+        from homeokinesis.experiment.progress import ProgressBar
+
+        show = ProgressBar(len(rows), unit="frame")
+
+    def frames() -> Any:
+        for k, r in enumerate(rows, 1):
+            unwrapped.data.qpos[:] = qpos[r]
+            unwrapped.data.qvel[:] = 0.0
+            mujoco.mj_forward(unwrapped.model, unwrapped.data)
+            yield np.asarray(env.render())
+            if show is not None:
+                show(k)
+
+    record = video.video_record(clips, step_seconds=dt, speed=speed, fps=fps, frames=len(rows))
     try:
-        with imageio.get_writer(out, fps=fps, codec="libx264", quality=7, macro_block_size=8) as w:
-            for r in rows:
-                unwrapped.data.qpos[:] = qpos[r]
-                unwrapped.data.qvel[:] = 0.0
-                mujoco.mj_forward(unwrapped.model, unwrapped.data)
-                w.append_data(np.asarray(env.render()))
+        video.write_video(out, frames(), fps=fps, record=record)
     finally:
         env.close()
+        if show is not None:
+            show.close()
     return out
