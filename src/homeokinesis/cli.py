@@ -88,7 +88,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"rendering {target.name} (the whole run, in clips) ...", file=sys.stderr)
         options = {"overlay": True} if args.overlay else {}
         path = render_run_video(out, out=target, progress=not args.quiet, **options)
-        print(f"video: {path}", file=sys.stderr)
+        print(f"video: {path}. {_what_it_shows(path)}", file=sys.stderr)
         write_report(out)  # again, now with the video
     if stream is not None:
         stream.hold()  # --live serve: keep serving until Ctrl-C; otherwise nothing
@@ -191,8 +191,6 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
-    import json
-
     from homeokinesis.experiment.video import video_path
 
     run_dir = Path(args.dir)
@@ -218,11 +216,17 @@ def _cmd_video(args: argparse.Namespace) -> int:
         **({"overlay": True} if args.overlay else {}),
         **({"workers": args.workers} if args.workers is not None else {}),
     )
-    record = path.with_name(path.name + ".json")
-    if record.is_file():
-        print(json.loads(record.read_text()).get("shows", ""), file=sys.stderr)
+    print(_what_it_shows(path), file=sys.stderr)
     print(path)
     return 0
+
+
+def _what_it_shows(video: Path) -> str:
+    """The sentence of the record beside ``video`` saying what it shows ('' if none)."""
+    import json
+
+    record = video.with_name(video.name + ".json")
+    return json.loads(record.read_text()).get("shows", "") if record.is_file() else ""
 
 
 # the generic columns of a robot that registers none of its own
