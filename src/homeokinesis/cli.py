@@ -82,7 +82,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     _summary(out)
     if args.video and not sim.interrupted:
         from homeokinesis.analysis.report import write_report
-        from homeokinesis.experiment.video import video_path
+        from homeokinesis.experiment.clips import video_path
 
         target = video_path(out)
         print(f"rendering {target.name} (the whole run, in clips) ...", file=sys.stderr)
@@ -191,7 +191,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment.video import video_path
+    from homeokinesis.experiment.clips import video_path
 
     run_dir = Path(args.dir)
     target = video_path(run_dir, args.out, overwrite=args.overwrite)

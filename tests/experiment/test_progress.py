@@ -9,6 +9,8 @@ import subprocess
 import sys
 import termios
 
+import pytest
+
 from homeokinesis.experiment.progress import ProgressBar
 
 
@@ -47,11 +49,12 @@ def test_close_shows_the_last_step_once():
     assert out.getvalue() == "step 3 000/10 000 (30 %), 1 000 steps/s, 7 s left\n"
 
 
-def test_a_terminal_gets_a_live_tqdm_bar():
+@pytest.mark.parametrize("compiling", [None, 12.0])
+def test_a_terminal_gets_a_live_tqdm_bar(compiling):
     master, slave = os.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
     with os.fdopen(slave, "w") as tty:
-        with ProgressBar(5000, stream=tty) as show:
+        with ProgressBar(5000, stream=tty, compiling=compiling) as show:
             assert show.live
             for step in range(1000, 5001, 1000):
                 show(step)
@@ -66,6 +69,9 @@ def test_a_terminal_gets_a_live_tqdm_bar():
         text += chunk.decode()
     os.close(master)
     assert "\r" in text and "5.00k/5.00k" in text
+    # the bar starts once compiled, from the step reached then
+    assert ("compiling the controller (once, about 12 s)" in text) == (compiling is not None)
+    assert ("compiled in" in text) == (compiling is not None)
 
 
 def test_stderr_redirected_to_a_pipe_gets_plain_lines():

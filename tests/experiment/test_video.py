@@ -23,19 +23,16 @@ from homeokinesis.cli import main
 from homeokinesis.controllers import RULES
 from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment import rundir
+from homeokinesis.experiment.clips import Clip, plan_clips, video_path, write_video
 from homeokinesis.experiment.config import build_config, scenario
 from homeokinesis.experiment.runner import Simulation
 from homeokinesis.experiment.video import (
-    Clip,
     FollowCamera,
     FrameRenderer,
     agent_roots,
-    plan_clips,
     render_video,
     smooth_both_ways,
     strip_height,
-    video_path,
-    write_video,
 )
 
 FAR = 100.0  # m: where the snake is late in a long run (it reaches 100 m by step 60 000)

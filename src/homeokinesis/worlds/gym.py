@@ -438,7 +438,13 @@ def render_gym_video(
     import mujoco
 
     from homeokinesis.analysis.logs import read_meta, read_stream
-    from homeokinesis.experiment import video
+    from homeokinesis.experiment.clips import (
+        CLIP_SECONDS,
+        frame_rows,
+        shown_clips,
+        video_record,
+        write_video,
+    )
     from homeokinesis.experiment.rundir import read_config
 
     run_dir = Path(run_dir)
@@ -454,16 +460,16 @@ def render_gym_video(
     steps = cols["step"]
     qpos = np.stack([cols[c] for c in qcols], axis=1)
     dt = cfg.control_interval
-    clips = video.shown_clips(
+    clips = shown_clips(
         run_dir,
         cfg,
         int(steps[-1]),
         start=start,
         seconds=seconds,
-        clip_seconds=video.CLIP_SECONDS if clip_seconds is None else clip_seconds,
+        clip_seconds=CLIP_SECONDS if clip_seconds is None else clip_seconds,
         speed=speed,
     )
-    rows, _ = video.frame_rows(steps, clips, step_seconds=dt, speed=speed, fps=fps)
+    rows, _ = frame_rows(steps, clips, step_seconds=dt, speed=speed, fps=fps)
     try:
         env = make_env(cfg.body, render_mode="rgb_array", width=width, height=height)
     except Exception:
@@ -486,9 +492,9 @@ def render_gym_video(
             if show is not None:
                 show(k)
 
-    record = video.video_record(clips, step_seconds=dt, speed=speed, fps=fps, frames=len(rows))
+    record = video_record(clips, step_seconds=dt, speed=speed, fps=fps, frames=len(rows))
     try:
-        video.write_video(out, frames(), fps=fps, record=record)
+        write_video(out, frames(), fps=fps, record=record)
     finally:
         env.close()
         if show is not None:
