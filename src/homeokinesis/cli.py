@@ -201,8 +201,6 @@ def _cmd_video(args: argparse.Namespace) -> int:
             "(--overwrite replaces video.mp4, --out FILE names the new one)",
             file=sys.stderr,
         )
-    if args.workers is not None and args.workers < 1:
-        raise HomeokinesisError(f"--workers must be at least 1, got {args.workers}")
     path = render_run_video(
         run_dir,
         out=target,

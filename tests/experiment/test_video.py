@@ -335,3 +335,20 @@ def test_the_video_command_keeps_a_video_and_the_report_says_what_it_shows(snake
     assert (run / "video.mp4").read_bytes() != first
     page = render_report(run)
     assert "It shows steps 100-200, 1-2 s of the run, at 1x speed (1 s of video)." in page
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--speed", "0"], "video speed must be positive, got 0.0"),
+        (["--start", "-5"], "video start must be at least 0, got -5"),
+        (["--workers", "0"], "video workers must be at least 1, got 0"),
+        (["--start", "99999"], "no logged steps from step 99999 on (the log ends at 299)"),
+        (["--out", "x.avi"], "a video is an .mp4 file"),
+    ],
+)
+def test_bad_video_settings_are_refused_in_one_line(snake_run, args, message, capsys):
+    assert main(["video", str(snake_run), *args]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+    assert not list(snake_run.glob("*.mp4"))

@@ -156,6 +156,25 @@ def shown_clips(
     return [Clip((), first, min(first + max(1, round(span / dt)), last_step + 1))]
 
 
+def check_video_settings(**settings: float | None) -> None:
+    """Refuse a video setting out of range (None: not given), naming it.
+
+    ``start`` >= 0; ``fps``, ``workers`` >= 1; ``width``, ``height`` >= 16 pixels; the
+    others (``seconds``, ``clip_seconds``, ``speed``, ``trace_window``) > 0.
+
+    Raises:
+        HomeokinesisError: the first setting out of range.
+    """
+    least = {"start": 0, "fps": 1, "workers": 1, "width": 16, "height": 16}
+    for name, value in settings.items():
+        if value is None:
+            continue
+        if name in least and value < least[name]:
+            raise HomeokinesisError(f"video {name} must be at least {least[name]}, got {value}")
+        if name not in least and not value > 0:
+            raise HomeokinesisError(f"video {name} must be positive, got {value}")
+
+
 def frame_rows(
     steps: np.ndarray, clips: Sequence[Clip], *, step_seconds: float, speed: float, fps: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -246,7 +265,7 @@ def video_record(
     if len(clips) == 1 and not clips[0].moments:
         shows = f"It shows {span(clips[0])} of the run"
     else:
-        parts = [f"{' and '.join(c.moments)} ({span(c)})" for c in clips]
+        parts = [f"{_listed(c.moments)} ({span(c)})" for c in clips]
         n = f"{len(clips)} clips" if len(clips) > 1 else "one clip"
         shows = f"It shows the run in {n}: " + "; ".join(parts)
     shows += f", at {speed:g}x speed ({_seconds(length)} s of video)."
@@ -311,6 +330,11 @@ def write_video(
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return out
+
+
+def _listed(names: Sequence[str]) -> str:
+    """('start', 'onset', 'end') -> 'start, onset and end'."""
+    return ", ".join(names[:-1]) + " and " + names[-1] if len(names) > 1 else "".join(names)
 
 
 def _spaced(n: int) -> str:

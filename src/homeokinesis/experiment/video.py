@@ -36,6 +36,7 @@ import numpy as np
 from homeokinesis.errors import HomeokinesisError
 from homeokinesis.experiment.clips import (
     CLIP_SECONDS,
+    check_video_settings,
     frame_rows,
     shown_clips,
     video_record,
@@ -87,7 +88,8 @@ def render_video(
     Args:
         run_dir: the run directory.
         out: the mp4 path (default run_dir/video.mp4); replaced once the new video is
-            complete (choose it with :func:`video_path` to keep an existing one).
+            complete (choose it with :func:`homeokinesis.experiment.clips.video_path` to
+            keep an existing one).
         start: with ``seconds``: one stretch from this control step instead of clips.
         seconds: simulated time of that stretch, s (default 60 when ``start`` is given).
         clip_seconds: simulated time of one clip of the default video, s.
@@ -98,13 +100,27 @@ def render_video(
             agent's sensor values ``x``.
         label: write the step, the simulated time and the clip's moment on the picture.
         trace_window: simulated time the strip shows around the current step, s.
-        workers: processes rendering frames (default: 2 where the machine has 2 cores
-            and the video has at least 100 frames, else 1, in this process).
+        workers: processes rendering frames (default: 2, or 1 on a one-core machine or
+            for a video under 100 frames, rendered in this process).
         progress: show frames done and time left on stderr.
 
     Returns:
         The path of the video.
+
+    Raises:
+        HomeokinesisError: a setting out of range, or nothing logged to show.
     """
+    check_video_settings(
+        start=start,
+        seconds=seconds,
+        clip_seconds=clip_seconds,
+        speed=speed,
+        fps=fps,
+        width=width,
+        height=height,
+        trace_window=trace_window,
+        workers=workers,
+    )
     run_dir = Path(run_dir)
     options = {
         "start": start,

@@ -440,6 +440,7 @@ def render_gym_video(
     from homeokinesis.analysis.logs import read_meta, read_stream
     from homeokinesis.experiment.clips import (
         CLIP_SECONDS,
+        check_video_settings,
         frame_rows,
         shown_clips,
         video_record,
@@ -447,6 +448,15 @@ def render_gym_video(
     )
     from homeokinesis.experiment.rundir import read_config
 
+    check_video_settings(
+        start=start,
+        seconds=seconds,
+        clip_seconds=clip_seconds,
+        speed=speed,
+        fps=fps,
+        width=width,
+        height=height,
+    )
     run_dir = Path(run_dir)
     cfg = read_config(run_dir)
     meta = read_meta(run_dir)
