@@ -147,9 +147,24 @@ def _summary(run_dir: Path) -> None:
     )
 
 
+def _rl_run(path: Path) -> bool:
+    """Whether ``path`` holds a run of ``homeokinesis rl`` (its meta.json says so)."""
+    import json
+
+    try:
+        return json.loads((path / "meta.json").read_text()).get("kind") == "rl"
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
 def _cmd_resume(args: argparse.Namespace) -> int:
     from homeokinesis.experiment import rundir
 
+    if _rl_run(Path(args.dir)):
+        raise HomeokinesisError(
+            f"{args.dir} is a run of `homeokinesis rl`; continue it with "
+            f"`homeokinesis rl --resume {args.dir}`"
+        )
     sim = rundir.resume(Path(args.dir), steps=args.steps)
     print(f"resuming {args.dir} at step {sim.step} of {sim.cfg.steps}", file=sys.stderr)
     rundir.execute(sim, sim.cfg.steps, progress=not args.quiet)
@@ -208,6 +223,11 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    if _rl_run(Path(args.dir)):  # its own page: the learning curves
+        from homeokinesis.rl.report import write_report
+
+        print(write_report(Path(args.dir)))
+        return 0
     from homeokinesis.analysis.report import write_report_for
 
     print(write_report_for(Path(args.dir)))
@@ -292,7 +312,7 @@ def _seeds(text: str) -> list[int]:
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.controllers import RULES
-    from homeokinesis.experiment.config import SCENARIOS, scenario
+    from homeokinesis.experiment.config import SCENARIOS
     from homeokinesis.robots.registry import robots
 
     if args.model:

@@ -257,3 +257,18 @@ def test_two_envs_resume_bit_for_bit(tmp_path):
     assert (tmp_path / "whole/checkpoints/step-0000000200/explorer/member-01.npz").is_file()
     assert _tables(tmp_path / "whole") == _tables(tmp_path / "cut")
     assert _policy(tmp_path / "whole", 200) == _policy(tmp_path / "cut", 200)
+
+
+def test_the_run_commands_hand_an_rl_run_to_rl(tmp_path, capsys):
+    """`resume` points to `rl --resume` in one line; `report` writes the curves' page,
+    not the generic run page over it."""
+    out = tmp_path / "run"
+    assert main(["rl", "InvertedPendulum-v5", "--steps", "200", "--out", str(out), *TINY]) == 0
+    capsys.readouterr()
+    assert main(["resume", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"homeokinesis rl --resume {out}" in err
+    page = (out / "report.html").read_text()
+    (out / "report.html").unlink()
+    assert main(["report", str(out)]) == 0
+    assert (out / "report.html").read_text() == page
