@@ -1,7 +1,7 @@
 """One line of definition per metric of ``metrics.json``, for reports and tables.
 
 Taken from the docstrings and constants of :mod:`homeokinesis.analysis.metrics` and
-:mod:`homeokinesis.analysis.stamper` (and the README's metrics sections); where a metric
+:mod:`homeokinesis.analysis.stamper` (and the metrics sections of docs/snake.md, stamper.md, model-files.md); where a metric
 changes there, change it here. Names are dotted paths into an agent's metrics (nested
 dicts joined with dots: ``c_diag_mean.after_onset``, ``param_abs_max.C``); ``run.*``,
 ``thresholds.*`` and ``entanglement.PAIR.*`` are the run-level sections. A ``*`` stands

@@ -375,7 +375,7 @@ def _new(nrows: int, ncols: int, size: tuple[float, float], **margins: float) ->
     grid.update({"hspace": 0.45, **margins})
     fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=grid)
     # at most 5 tick intervals along x and 4 along y (Matplotlib's default steps, so still
-    # round numbers): ticks are most of the drawing time (see the README's Speed section)
+    # round numbers): ticks are most of the drawing time (see docs/speed.md)
     for ax in fig.axes:
         ax.locator_params(axis="x", nbins=5)
         ax.locator_params(axis="y", nbins=4)

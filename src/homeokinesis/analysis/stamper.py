@@ -103,7 +103,7 @@ def stamper_run_metrics(
 
 
 def stamper_metrics(agent: dict, sig: dict, par: dict | None, meta: dict, log_every: int) -> dict:
-    """The stamper's metrics (see the README) for one agent of a run."""
+    """The stamper's metrics (see docs/stamper.md) for one agent of a run."""
     p = agent["prefix"]
     steps = sig["step"]
     dt = float(meta.get("control_interval") or 0.01) * log_every

@@ -19,8 +19,9 @@ Motors (``body.motors``)
 
 Sensors (``body.sensors``)
     * ``"auto"`` (default): one channel per actuator (a joint once), by its kind: the
-      position of what a position actuator, a servo or a muscle moves (its joint's angle
-      or its length, by its range), the rate of what a torque motor or a thruster moves;
+      position of what a position actuator or a muscle moves (its joint's angle or its
+      length, by its range), the rate of what a torque motor (servoed or not) or a
+      thruster moves;
     * ``"position"`` (DEP's default, as position-like sensors are what DEP wants) and
       ``"velocity"``: every actuator that way (a length without a known range, such as a
       thruster's, by its rate);

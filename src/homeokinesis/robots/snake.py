@@ -579,7 +579,7 @@ ROBOT = RobotEntry(
         # Sox: LpzRobots' defaults (C = I from the start) bring it alive at once.
         # DEP learns from sensor velocities and wants position-like sensors and position
         # servos (Der & Martius 2015): x = joint angle / range, y = target angle / range.
-        # Measured (README): with LpzRobots' timedist 1 the white sensor noise, whose
+        # Measured (docs/rules.md): with LpzRobots' timedist 1 the white sensor noise, whose
         # step-to-step differences are anti-correlated, drove the diagonal of C negative
         # (-0.92..-0.97) and the motors into a period-2 flip (43-54 % of the steps); at
         # timedist 2 those differences are uncorrelated and the snake comes alive. Sensor

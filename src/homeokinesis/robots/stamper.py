@@ -885,7 +885,7 @@ ROBOT = RobotEntry(
         # persistence (x' ~ S x), L = A g' C + S is then S's and C grows unchecked with h
         # (|C| ~ 3, h ~ -6). Without the extended model, C starting at 0.1 I and updates
         # clipped to 0.005 (the paper rule's 0.01 saturated a motor in 4 of 5 seeds) it
-        # rocks near the eigenfrequency (README table).
+        # rocks near the eigenfrequency (docs/stamper.md).
         "sox": {
             "controller.extended_model": False,
             "controller.init_feedback_strength": 0.1,
