@@ -1,11 +1,12 @@
 """One line of definition per metric of ``metrics.json``, for reports and tables.
 
 Taken from the docstrings and constants of :mod:`homeokinesis.analysis.metrics` and
-:mod:`homeokinesis.analysis.stamper` (and the metrics sections of docs/snake.md, stamper.md, model-files.md); where a metric
-changes there, change it here. Names are dotted paths into an agent's metrics (nested
-dicts joined with dots: ``c_diag_mean.after_onset``, ``param_abs_max.C``); ``run.*``,
-``thresholds.*`` and ``entanglement.PAIR.*`` are the run-level sections. A ``*`` stands
-for one name chosen by the run (a joint, a warning, an agent pair).
+:mod:`homeokinesis.analysis.stamper` (and the metrics sections of docs/snake.md,
+stamper.md and model-files.md); where a metric changes there, change it here. Names are
+dotted paths into an agent's metrics (nested dicts joined with dots:
+``c_diag_mean.after_onset``, ``param_abs_max.C``); ``run.*``, ``thresholds.*`` and
+``entanglement.PAIR.*`` are the run-level sections. A ``*`` stands for one name chosen
+by the run (a joint, a warning, an agent pair).
 
 A test lists every metric the analysis writes that has no entry here.
 """

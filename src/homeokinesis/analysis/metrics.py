@@ -1,9 +1,10 @@
 """Behaviour metrics of a run, computed from its logs on disk (paper Sec. 4, Figs. 6-8).
 
-Every threshold is a module-level constant below; docs/snake.md, docs/stamper.md and docs/model-files.md define each metric from
-them, and ``metrics.json`` records their values under ``"thresholds"``. Durations are in
-control steps: a logged row stands for ``log_every`` steps, so an episode of rows
-``a..b`` lasts ``step[b] - step[a] + log_every`` steps.
+Every threshold is a module-level constant below; docs/snake.md, docs/stamper.md and
+docs/model-files.md define each metric from them, and ``metrics.json`` records their
+values under ``"thresholds"``. Durations are in control steps: a logged row stands for
+``log_every`` steps, so an episode of rows ``a..b`` lasts ``step[b] - step[a] +
+log_every`` steps.
 
 Generic metrics are computed for every agent; the snake metrics (motion onset, the C/A
 statistics around it, altitudes, the centre's track) only for agents whose signals have
