@@ -168,7 +168,7 @@ def test_position_targets_lie_about_the_start_pose_within_the_joints_range():
         assert mo.kind == "position"
         assert lo <= mo.offset - mo.gain and mo.offset + mo.gain <= hi
         assert mo.offset - mo.gain <= home[m.jnt_qposadr[j]] <= mo.offset + mo.gain
-        assert np.isclose(mo.gain, 0.5 * 0.5 * (hi - lo))  # amplitude 0.5 of half the range
+        assert np.isclose(mo.gain, 0.3 * 0.5 * (hi - lo))  # amplitude 0.3 of half the range
 
 
 def test_torque_motors_get_a_servo_about_the_home_pose_and_the_go2_stands():

@@ -9,7 +9,7 @@ Motors (``body.motors``)
     Every actuator of the model, in the model's order, mapped by its kind
     (:mod:`homeokinesis.robots.actuators` says how each kind is told and driven):
     position actuators get targets about the start pose within their joint's or tendon's
-    own range (``body.amplitude`` of half the range, default 0.5); torque motors a torque
+    own range (``body.amplitude`` of half the range, default 0.3); torque motors a torque
     scaled to the body, or, with ``body.torque_servo`` ('auto': for a free-floating body
     that starts from a keyframe, such as go2 and h1; 'on' under DEP), a position servo
     over them; muscles their activation on [0, 1]; thrusters a thrust about the one that
@@ -234,8 +234,11 @@ class ModelConfig:
         "homeokinesis list --model says which), 'ctrlrange': y onto the whole ctrlrange",
         choices=MOTOR_CHOICES,
     )
+    # 0.3, not 0.5: with 0.5 the go2's servos under the default rule rolled it onto its
+    # back 69 % of the time in one of three seeds (26 %, 0 % in the others), with 0.3 in
+    # none (0 %, 0 %, 0 %, torso up throughout, 42-48 m walked; 20 000 steps)
     amplitude: float = param(
-        0.5,
+        0.3,
         "share of an actuator's own range its targets span (position actuators, servos: "
         "start +- amplitude x half the range), and of the hover thrust a thruster varies",
         gt=0.0,
