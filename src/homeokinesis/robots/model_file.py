@@ -127,6 +127,10 @@ SENSOR_FORMS = (
     "actuator_velocity:ACTUATOR",
 )
 FLOOR_CHOICES = ("auto", "world")
+#: how long a body falls with its actuators off to find its lying height, s
+LYING_SECONDS = 3.0
+#: the control interval a model file's run asks for, s (rounded to the file's steps)
+CONTROL_INTERVAL = 0.01
 #: the options the run sets, from its WorldConfig
 RUN_OPTIONS = ("timestep", "integrator", "gravity")
 #: the options kept from the model file
@@ -1531,10 +1535,6 @@ def _model_controller() -> Any:
 #: applied by :func:`model_scenario` before any --set. Empty: the three Gymnasium models
 #: measured all come alive with the defaults.
 MODEL_DEFAULTS: dict[str, tuple[str, dict[str, Any]]] = {}
-#: how long a body falls with its actuators off to find its lying height, s
-LYING_SECONDS = 3.0
-#: the control interval a model file's run asks for, s (rounded to the file's steps)
-CONTROL_INTERVAL = 0.01
 
 
 def model_scenario(path: str) -> Any:
