@@ -301,7 +301,9 @@ def test_ctrl_c_during_a_render_keeps_the_video_there(snake_run, tmp_path):
     assert main(["video", str(run), *args]) == 0
     before = (run / "video.mp4").read_bytes()
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
-    long = ["--seconds", "3", "--fps", "25", "--width", "320", "--height", "240"]
+    # slow motion: 3 s of the run (all 300 steps) as 12 s of video, 300 frames, so the
+    # render is still going when the signal comes even on a busy machine
+    long = ["--seconds", "3", "--speed", "0.25", "--fps", "25", "--width", "320", "--height", "240"]
     long += ["--workers", "2", "--quiet"]  # the workers are stopped too
     proc = subprocess.Popen(
         [sys.executable, "-m", "homeokinesis.cli", "video", str(run), "--overwrite", *long],
