@@ -323,7 +323,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
         cfg = build_config(
             args.model,
             file=load_config_file(args.config) if args.config else None,
-            settings=_settings(args.set),
+            # --rule as for --settings: the rule first, so its wiring applies
+            settings=[
+                *((("controller.rule", args.rule),) if args.rule else ()),
+                *_settings(args.set),
+            ],
         )
         if cfg.robot != "model":
             raise HomeokinesisError(f"--model takes a MuJoCo model file, got {args.model!r}")

@@ -226,3 +226,24 @@ def test_sweep_and_video_take_a_model_file(tmp_path, capsys):
     )
     frames = [np.asarray(f) for f in imageio.get_reader(video)]
     assert len(frames) == 5 and frames[-1].std() > 1.0
+
+
+def test_a_checkpoint_from_before_the_new_settings_still_agrees_with_its_config():
+    """Settings added later (the floor's contact, the model wiring by actuator kind) are
+    not differences when the checkpoint predates them and the config has them at the
+    value the older runs behaved as; any other missing setting still is one."""
+    from homeokinesis.config import from_mapping
+    from homeokinesis.experiment.config import RunConfig, upgrade_run_mapping
+    from homeokinesis.experiment.runner import config_differences, config_mapping
+
+    cfg = build_config(gym_model("hopper"))
+    old = config_mapping(cfg)
+    del old["world"]["floor_timeconst"]
+    for key in ("motors", "amplitude", "torque_servo", "keyframe"):
+        del old["body"][key]
+    # what a config.toml of that older run reads as today: its own wiring kept
+    now = from_mapping(RunConfig, upgrade_run_mapping(old))
+    assert now.body.motors == "ctrlrange" and now.body.keyframe == "none"
+    assert config_differences(now, {"config": old, "step": 10}) == []
+    del old["body"]["root"]  # the root's choice changed: not the same run's logs
+    assert [d[0] for d in config_differences(now, {"config": old, "step": 10})] == ["body.root"]

@@ -679,6 +679,9 @@ def model_joint_speed(
     return None
 
 
+#: off_floor_fraction needs a start this much above the lying height, m: a body that
+#: starts lying (or hanging) would cross the halfway line by its jitter alone
+OFF_FLOOR_MARGIN = 0.01
 #: a model's body is dead when none of its actuated joints moved more than this over the
 #: last DEAD_WINDOW_STEPS, rad (hinges) or m (slides): 0.01 rad is 0.6 degrees
 DEAD_MOTION = 0.01
@@ -804,10 +807,13 @@ def model_metrics(
         up = sig[f"{p}/root_up"]
         res["upside_down_fraction"] = float((up < 0).mean())
         lying, start = ch.get("root_lying_height"), ch.get("root_start_height")
+        fz = rz[np.isfinite(rz)]
         res["off_floor_fraction"] = (
-            None
-            if lying is None or start is None
-            else float((rz > 0.5 * (float(lying) + float(start))).mean())
+            None  # a body that starts lying has no height to be off the floor by
+            if lying is None or start is None or float(start) - float(lying) < OFF_FLOOR_MARGIN
+            else float((fz > 0.5 * (float(lying) + float(start))).mean())
+            if len(fz)
+            else None
         )
     for k in ("displacement", "path_length", "area_covered", "max_distance", "height"):
         res.setdefault(f"root_{k}", None)

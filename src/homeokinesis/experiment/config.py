@@ -305,6 +305,18 @@ def upgrade_mapping(mapping: Mapping[str, Any]) -> dict[str, Any]:
     return out
 
 
+def upgrade_run_mapping(mapping: Mapping[str, Any]) -> dict[str, Any]:
+    """A run directory's config.toml (which holds every setting) of an older version in
+    today's form: :func:`upgrade_mapping`, and a model file's run from before motors were
+    mapped by their actuator kind (its [body] has no ``motors``) keeps the wiring it ran
+    with (every ctrlrange, no keyframe, no servos), so that it resumes as it ran."""
+    out = upgrade_mapping(mapping)
+    body = out.get("body")
+    if isinstance(body, Mapping) and body.get("robot") == "model" and "motors" not in body:
+        out["body"] = {**body, "motors": "ctrlrange", "keyframe": "none", "torque_servo": "off"}
+    return out
+
+
 def _replace_body(cfg: RunConfig, key: str, value: Any) -> RunConfig:
     """``cfg`` with ``body.{key}`` set. A body that records a file's SHA-256 (a model
     file) gets the new file's own with a new ``path``, instead of refusing it as changed."""

@@ -27,7 +27,7 @@ from homeokinesis import __version__
 from homeokinesis.config import from_mapping, to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment import manifest
-from homeokinesis.experiment.config import RunConfig, upgrade_mapping
+from homeokinesis.experiment.config import RunConfig, upgrade_run_mapping
 from homeokinesis.experiment.interrupts import Interrupted, signal_name
 from homeokinesis.experiment.lock import LOCK_NAME, RunLock, command_line
 from homeokinesis.experiment.runner import (
@@ -325,7 +325,7 @@ def read_config(run_dir: Path) -> RunConfig:
             f"{path} is empty: it should hold every setting of the run; put them back "
             f"(each checkpoint's state.json holds the configuration, under 'config')"
         )
-    return from_mapping(RunConfig, upgrade_mapping(mapping))
+    return from_mapping(RunConfig, upgrade_run_mapping(mapping))
 
 
 def execute(sim: Simulation, until: int, *, progress: bool = True) -> Simulation:

@@ -29,7 +29,7 @@ from homeokinesis.controllers import Controller, load_controller, make_controlle
 from homeokinesis.controllers.fused import fused_step
 from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.experiment import manifest
-from homeokinesis.experiment.config import Event, RunConfig
+from homeokinesis.experiment.config import Event, RunConfig, upgrade_run_mapping
 from homeokinesis.experiment.interrupts import Interrupted, signal_name
 from homeokinesis.experiment.logs import ChunkWriter
 from homeokinesis.experiment.storage import (
@@ -881,15 +881,28 @@ def config_differences(cfg: RunConfig, state: dict[str, Any]) -> list[tuple[str,
         return _flatten({**mapping, "events": events})
 
     ours = comparable(config_mapping(cfg))
-    theirs = comparable(stored)
+    theirs = comparable(upgrade_run_mapping(stored))
     free = ("steps", "on_physics_reset")
     keys = [k for k in dict.fromkeys([*ours, *theirs]) if k not in free]
     missing = object()
     return [
         (k, ours.get(k, missing), theirs.get(k, missing))
         for k in keys
-        if json.dumps(ours.get(k)) != json.dumps(theirs.get(k)) or (k in ours) != (k in theirs)
+        if (json.dumps(ours.get(k)) != json.dumps(theirs.get(k)) or (k in ours) != (k in theirs))
+        and not (k not in theirs and k in SAME_AS_BEFORE and ours.get(k) == SAME_AS_BEFORE[k])
     ]
+
+
+#: Settings added later whose value here is how the runs before them behaved: a
+#: checkpoint written before a setting existed agrees with a config that has it at this
+#: value (the floor's contact: MuJoCo's default time constant; the amplitude of position
+#: targets is not used by a model file's run from before, whose motors map onto their
+#: ctrlranges; DEP's global norm per member was the only form).
+SAME_AS_BEFORE: dict[str, Any] = {
+    "world.floor_timeconst": 0.02,
+    "body.amplitude": 0.3,
+    "controller.global_scope": "member",
+}
 
 
 def reset_message(event: dict[str, Any]) -> str:

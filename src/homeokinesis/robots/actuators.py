@@ -9,22 +9,24 @@ position  (gain fixed, bias affine with -kp < 0: ``<position>`` and its ``<gener
     tendon's range, else the ctrlrange): ``target = c + y * half`` with ``half =
     body.amplitude`` times half the range and ``c`` the start length, moved inwards just
     enough that ``c +- half`` stays inside the range.
-torque  (gain fixed, no bias, joint or tendon transmission: ``<motor>``) ``ctrl = y * s``
-    with ``s`` the smaller of the ctrlrange's half-width and the torque that lifts the whole
-    body's weight on the joint's lever (``M g l``, ``l`` the farthest reach of the geoms the
-    joint moves), so a small body's strong motor does not fling it. With
-    ``body.torque_servo`` a position servo is put over each such motor instead (MuJoCo
-    ``<position>`` semantics: ``force = kp (target - length) - kd length'``, limited to the
-    motor's force), targets as for position actuators: ``kp`` gives the full force at an
-    error of ``half``, ``kd`` critical damping for the joint's own inertia.
+torque  (gain fixed, no bias, joint or tendon transmission: ``<motor>``) on a joint
+    ``ctrl = y * s`` with ``s`` the smaller of the ctrlrange's half-width and the torque
+    that lifts the whole body's weight on the joint's lever (``M g l``, ``l`` the
+    farthest reach of the geoms the joint moves), so a small body's strong motor does not
+    fling it; on a tendon its ctrlrange (times ``body.motor_scale``). With
+    ``body.torque_servo`` a position servo is put over each such motor of a joint instead
+    (MuJoCo ``<position>`` semantics: ``force = kp (target - length) - kd length'``,
+    limited to the motor's force: its ctrlrange and its own forcerange), targets as for
+    position actuators: ``kp`` gives the full force at an error of ``half``, ``kd``
+    critical damping for the joint's own inertia.
 muscle  (muscle dynamics or gain) the activation command, ``ctrl = (y + 1) / 2`` on
     [0, 1] (the ctrlrange).
-thrust  (site transmission, fixed gain, no bias: propellers) about the operating point
-    that carries the body's weight, shared by the thrusters: ``ctrl = c (1 + a y)`` with
-    ``c = M g / (n gain |gear|)`` and ``a = body.amplitude`` (as far as the ctrlrange
-    allows).
-velocity and anything else: the ctrlrange, ``ctrl = mid + y * half`` (times
-    ``body.motor_scale``).
+thrust  (site transmission without a reference site, fixed gain, no bias, a force in
+    its gear: propellers) about the operating point that carries the body's weight,
+    shared by the thrusters: ``ctrl = c (1 + a y)`` with ``c = M g / (n gain |gear|)``
+    and ``a = body.amplitude`` (as far as the ctrlrange allows; none left: its ctrlrange).
+velocity (``<velocity>``, ``<intvelocity>``: the ctrl is a rate) and anything else: the
+    ctrlrange, ``ctrl = mid + y * half`` (times ``body.motor_scale``).
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ _GAIN_MUSCLE = int(mujoco.mjtGain.mjGAIN_MUSCLE)
 _BIAS_NONE = int(mujoco.mjtBias.mjBIAS_NONE)
 _BIAS_AFFINE = int(mujoco.mjtBias.mjBIAS_AFFINE)
 _DYN_MUSCLE = int(mujoco.mjtDyn.mjDYN_MUSCLE)
+_DYN_INTEGRATOR = int(mujoco.mjtDyn.mjDYN_INTEGRATOR)
 _HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
 
 
@@ -55,13 +58,19 @@ def actuator_kind(m: mujoco.MjModel, i: int) -> str:
     trn = int(m.actuator_trntype[i])
     if int(m.actuator_dyntype[i]) == _DYN_MUSCLE or gain == _GAIN_MUSCLE:
         return "muscle"
+    if int(m.actuator_dyntype[i]) == _DYN_INTEGRATOR:
+        return "velocity"  # <intvelocity>: its ctrl is a rate, integrated into a target
     if gain == _GAIN_FIXED and bias == _BIAS_AFFINE and m.actuator_biasprm[i, 1] < 0:
         return "position"
     if gain == _GAIN_FIXED and bias == _BIAS_AFFINE and m.actuator_biasprm[i, 2] < 0:
         return "velocity"
     if gain == _GAIN_FIXED and bias == _BIAS_NONE:
         if trn == _TRN_SITE:
-            return "thrust"
+            # a propeller: a force along the site's axes, no reference site (a refsite
+            # makes it a Cartesian arm actuator) and no pure torque
+            if m.actuator_trnid[i, 1] < 0 and np.linalg.norm(m.actuator_gear[i, :3]) > 0:
+                return "thrust"
+            return "other"
         if trn in _TRN_JOINT or trn == _TRN_TENDON:
             return "torque"
     return "other"
@@ -188,19 +197,23 @@ def motor_maps(
                 continue
             c, half, words = _targets(lo, hi, start, amplitude)
             out.append(MotorMap(kind, c * k, half * k, "target " + words))
-        elif kind == "torque" and torque_servo and rng is not None and ctrl is not None:
+        elif (
+            kind == "torque"
+            and torque_servo
+            and rng is not None
+            and ctrl is not None
+            and int(m.actuator_trntype[i]) in _TRN_JOINT
+        ):
             c, half, words = _targets(rng[0], rng[1], start, amplitude)
-            fmax = gain * max(abs(ctrl[0]), abs(ctrl[1]))
+            flo, fhi = sorted((gain * ctrl[0], gain * ctrl[1]))
+            if m.actuator_forcelimited[i]:  # the file's own force limit holds too
+                flo = max(flo, float(m.actuator_forcerange[i, 0]))
+                fhi = min(fhi, float(m.actuator_forcerange[i, 1]))
+            fmax = max(abs(flo), abs(fhi))
             kp = fmax / half if half > 0 else 0.0
-            dof = (
-                int(m.jnt_dofadr[int(m.actuator_trnid[i, 0])])
-                if int(m.actuator_trntype[i]) in _TRN_JOINT
-                else -1
-            )
-            inertia = float(m.dof_M0[dof]) if dof >= 0 else 0.0
+            inertia = float(m.dof_M0[int(m.jnt_dofadr[int(m.actuator_trnid[i, 0])])])
             gear = abs(float(m.actuator_gear[i, 0])) or 1.0
             kd = 2.0 * math.sqrt(kp * inertia) / gear if inertia > 0 else 0.0
-            flo, fhi = gain * ctrl[0], gain * ctrl[1]
             servo = f"servo (kp {kp:.4g}, kd {kd:.3g}, force {flo:.4g}..{fhi:.4g})"
             out.append(MotorMap(kind, c, half, f"{servo} to target {words}", (kp, kd, flo, fhi)))
         elif kind == "torque" and ctrl is not None and int(m.actuator_trntype[i]) in _TRN_JOINT:

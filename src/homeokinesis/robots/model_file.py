@@ -52,7 +52,9 @@ Sensors (``body.sensors``)
 Start (``body.keyframe``)
     The keyframe named ``home`` if the file has one ('auto'), a keyframe by name or index,
     or ``none`` (the model's default pose); its free joints are placed by ``start_pos``
-    and ``start_yaw``. Resets return to it.
+    and ``start_yaw``. The world's reset (a Gymnasium env's ``reset``) returns to it;
+    MuJoCo's own reset of an unstable simulation (``on_physics_reset = "continue"``) goes
+    to the model's default pose instead. The keyframe's mocap poses are not applied.
 
 Names
     Elements without a name are named before attaching, so that every one the runner
@@ -265,7 +267,7 @@ class ModelConfig:
     root: str = param(
         "",
         "the robot's root body, whose posture and path are measured ('': the top body of "
-        "the tree that holds most actuated joints; loose objects are scenery)",
+        "the tree that most actuators act on; loose objects are scenery)",
     )
     speed: float = param(
         10.0,
@@ -275,8 +277,10 @@ class ModelConfig:
     )
     motor_scale: float = param(
         1.0,
-        "share of each actuator's range the motors use: ctrl = mid + motor_scale * y * half "
-        "(1: y = +-1 reaches the ends of the ctrlrange)",
+        "share of an actuator's ctrlrange the motors use where they are mapped onto it "
+        "(body.motors = 'ctrlrange'; under 'auto': direct torque, velocity and other "
+        "actuators): ctrl = mid + motor_scale * y * half; position targets, servos and "
+        "thrusters take body.amplitude instead, muscles their whole activation range",
         gt=0.0,
         le=1.0,
     )
@@ -602,7 +606,7 @@ def inspect_model(config: ModelConfig) -> ModelInfo:
         for g in range(m.ngeom)
         if m.geom_bodyid[g] == 0 and int(m.geom_type[g]) in _FLOOR_GEOMS
     )
-    own = np.isin(m.body_rootid[m.geom_bodyid], [root])
+    own = m.body_rootid[m.geom_bodyid] == m.body_rootid[root]
     if own.any():
         d = np.linalg.norm(data.geom_xpos[own] - data.xpos[root], axis=1) + m.geom_rbound[own]
         extent = float(d.max())
@@ -944,8 +948,8 @@ def _per_actuator(
     """body.sensors 'auto', 'velocity' or 'position': one channel per actuator (a joint
     once), its joint's qdot or q where it drives a joint, else its length's rate or its
     length; a length without a known range is sensed by its rate (a thruster has none).
-    'auto' senses by position where the motor sets a position (a position actuator, a
-    servo) or is a muscle, by rate elsewhere (torque motors, thrusters)."""
+    'auto' senses by position where the motor sets a position (a position actuator) or
+    is a muscle, by rate elsewhere (torque motors, servoed or not, and thrusters)."""
     out: list[SensorChannel] = []
     seen: set[int] = set()
     for i in range(m.nu):
@@ -1284,6 +1288,21 @@ class ModelFile(Robot):
             self.qpos_slice = self.qvel_slice = slice(0, 0)
         self._model = model
         self._data = None
+        self._calibrate_in_world(model)
+
+    def _calibrate_in_world(self, model: mujoco.MjModel) -> None:
+        """The model's own sensors read 0 at the start in this world: their offsets are
+        their values in a fresh state of the world's model with this robot at its start
+        (placed by start_pos and start_yaw, on the world's floor), not in the file alone.
+        The same model and settings give the same offsets, so a resume reads as the run."""
+        rows = [g for g in self._groups if g[0] == "sensordata"]
+        if not rows:
+            return
+        data = mujoco.MjData(model)
+        self.start_state(data)
+        mujoco.mj_forward(model, data)
+        for _, _, idx, off, _ in rows:
+            off[:] = data.sensordata[idx]
 
     def _views(self, data: mujoco.MjData) -> None:
         # MjData arrays never move: views made once serve every later step
