@@ -315,7 +315,16 @@ def _interrupt_when_running(dirs: list[Path]) -> threading.Thread:
     return thread
 
 
-def test_ctrl_c_stops_a_local_pool_cleanly_and_the_sweep_resumes(tmp_path):
+@pytest.fixture
+def default_ctrl_c():
+    """Ctrl-C as a terminal gives it (KeyboardInterrupt), whatever handler an earlier test
+    in this process left installed (Ray's, say)."""
+    old = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, old)
+
+
+def test_ctrl_c_stops_a_local_pool_cleanly_and_the_sweep_resumes(tmp_path, default_ctrl_c):
     out, steps = tmp_path / "s", 20_000
     thread = _interrupt_when_running([out / "seed0", out / "seed1"])
     result = run_sweep("snake", out, seeds=[0, 1], steps=steps, workers=2, progress=False)
