@@ -167,6 +167,29 @@ def test_load_controller_rejects_garbage(tmp_path):
 
 
 @pytest.mark.parametrize("rule", ALL)
+def test_a_batch_steps_only_the_members_asked_for(rule):
+    """step_members: the members asked for step as alone; the others keep their state
+    bit for bit (an RL env whose episode the policy runs alone)."""
+    from homeokinesis import Batched
+
+    B, n = 3, 3
+    batch = Batched(rule, B, n, n, seed=7)
+    singles = [batch.member(r) for r in range(B)]
+    rng = np.random.default_rng(1)
+    rows = np.array([True, False, True])
+    for k in range(60):
+        X = rng.uniform(-1, 1, (B, n))
+        mask = rows if k % 3 else np.ones(B, bool)
+        Y = batch.step_members(X, mask)
+        for r, c in enumerate(singles):
+            if mask[r]:
+                assert np.array_equal(Y[r], c.step(X[r]))
+    for name, v in batch.params().items():
+        for r, c in enumerate(singles):
+            assert np.array_equal(v[r], c.params()[name]), name
+
+
+@pytest.mark.parametrize("rule", ALL)
 def test_a_batch_steps_like_its_members_alone(rule):
     from homeokinesis import Batched
 

@@ -34,7 +34,7 @@ def _agent(algo: str, scheme: str, steps: int = 240, n_envs: int = 1):
     model.schedule.decide = lambda t: (r := decide(t), acts.append(r[0].copy()))[0]
     if model.explorer is not None:
         explore = model.explorer.step
-        model.explorer.step = lambda x: (y := explore(x), ys.append(y.copy()))[0]
+        model.explorer.step = lambda x, rows=None: (y := explore(x, rows), ys.append(y.copy()))[0]
     model.learn(steps)
     return model, np.array(sent), np.array(acts), ys
 

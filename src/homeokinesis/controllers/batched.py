@@ -132,6 +132,21 @@ class Batched:
         """Learn and act for every member: X (B, n_sensors) -> Y (B, n_motors)."""
         return self._run(X, True)
 
+    def step_members(self, X: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Learn and act for the members where ``rows`` (B,) is True: X (B, n_sensors) ->
+        Y (B, n_motors). The other members keep their state as it was (their rows of Y are
+        what they would have sent, for nothing to apply): e.g. the envs of a vectorised
+        RL run whose episode the policy runs alone."""
+        rows = np.asarray(rows, dtype=bool)
+        if rows.all():
+            return self.step(X)
+        keep = ~rows
+        buf, ist = self._buf[keep], self._ist[keep]  # copies (boolean indexing)
+        Y = self.step(X)
+        self._buf[keep] = buf
+        self._ist[keep] = ist
+        return Y
+
     def step_no_learning(self, X: np.ndarray) -> np.ndarray:
         """Act with frozen parameters: X (B, n_sensors) -> Y (B, n_motors)."""
         return self._run(X, False)

@@ -310,7 +310,8 @@ def write_video(
     out = Path(out)
     for stale in out.parent.glob(f".{glob_escape(out.name)}.*.part"):
         pid = stale.name[len(out.name) + 2 : -len(".part")]
-        if pid.isdigit() and not _alive(int(pid)):
+        # one of this process's own pid is from a killed process before it (pids repeat)
+        if pid.isdigit() and (int(pid) == os.getpid() or not _alive(int(pid))):
             shutil.rmtree(stale, ignore_errors=True)
     # a folder of its own: the report and the tests look for *.mp4 in the run directory
     work = out.with_name(f".{out.name}.{os.getpid()}.part")

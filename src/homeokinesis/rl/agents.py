@@ -107,7 +107,9 @@ class ExploringMixin:
         t0 = time.perf_counter()
         acts, stepped = self.schedule.decide(self.num_timesteps)
         if self.explorer is not None and stepped.any():
-            y = self.explorer.step(self.dep_sensors)
+            # an env whose episode the policy runs alone (a test episode) does not step
+            # its controller, whatever the other envs do
+            y = self.explorer.step(self.dep_sensors, stepped)
             if acts.any():
                 buffer_action = buffer_action.copy()
                 buffer_action[acts] = y[acts]

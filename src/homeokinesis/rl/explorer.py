@@ -81,8 +81,9 @@ class Explorer:
         self.seconds = 0.0  # wall time inside the controller's calls
         self.calls = 0
 
-    def step(self, raw: np.ndarray) -> np.ndarray:
-        """Learn and act for every env: raw sensors (B, n_sensors) -> y (B, n_motors)."""
+    def step(self, raw: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Learn and act for every env (or those where ``rows`` (B,) is True; the others'
+        controllers stay as they were): raw sensors (B, n_sensors) -> y (B, n_motors)."""
         t0 = time.perf_counter()
         x = self._x
         if self._centre is None:
@@ -90,7 +91,7 @@ class Explorer:
         else:
             np.subtract(raw, self._centre, out=x)
             np.divide(x, self._half, out=x)
-        y = self.batch.step(x)
+        y = self.batch.step(x) if rows is None else self.batch.step_members(x, rows)
         self.seconds += time.perf_counter() - t0
         self.calls += 1
         return y

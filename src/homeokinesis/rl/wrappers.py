@@ -22,8 +22,10 @@ is left as it is. On a MuJoCo env (``env.unwrapped.model``, ``.data``):
 a NaN or Inf in the observation or the reward, or (on a MuJoCo env) a new warning of a
 bad position, velocity or acceleration (MuJoCo then resets the state itself, so the next
 observation would be a silent jump). The step returns the last good observation, reward
-0, ``truncated=True`` and ``info["nonfinite"] = True``, so no NaN reaches the replay
-buffer, and the episode ends.
+0, ``truncated=True`` (``terminated`` as the env said) and ``info["nonfinite"] = True``,
+so no NaN reaches the replay buffer, and the episode ends. The buffer then holds that
+step as a transition from the last good observation to itself with reward 0, cut off as
+a time limit is (bootstrapped, not terminal): a trade-off kept for its simplicity.
 """
 
 from __future__ import annotations
@@ -171,6 +173,8 @@ class NonFiniteTruncation(gym.Wrapper):
             for key, value in list(info.items()):  # e.g. dep_sensors of the bad state
                 if isinstance(value, np.ndarray) and not np.isfinite(value).all():
                     info[key] = np.nan_to_num(value, nan=0.0, posinf=0.0, neginf=0.0)
-            return np.copy(self._last_obs), 0.0, False, True, info
+            # a truncation (no NaN reaches the buffer), unless the env ended the episode
+            # itself on that step: then it stays a termination
+            return np.copy(self._last_obs), 0.0, bool(terminated), True, info
         self._last_obs = np.copy(obs)
         return obs, reward, terminated, truncated, info
