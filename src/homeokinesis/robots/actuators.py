@@ -40,7 +40,11 @@ import numpy as np
 MOTOR_CHOICES = ("auto", "ctrlrange")
 KINDS = ("position", "torque", "muscle", "thrust", "velocity", "other")
 
-_TRN_JOINT = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+#: the joint transmissions and the joint types a length is sensed for, as plain ints
+#: (MjModel's arrays hold ints, which do not compare equal to the enums); model_file too
+JOINT_TRANSMISSIONS = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+HINGE, SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+_TRN_JOINT = JOINT_TRANSMISSIONS
 _TRN_TENDON = int(mujoco.mjtTrn.mjTRN_TENDON)
 _TRN_SITE = int(mujoco.mjtTrn.mjTRN_SITE)
 _GAIN_FIXED = int(mujoco.mjtGain.mjGAIN_FIXED)
@@ -49,7 +53,7 @@ _BIAS_NONE = int(mujoco.mjtBias.mjBIAS_NONE)
 _BIAS_AFFINE = int(mujoco.mjtBias.mjBIAS_AFFINE)
 _DYN_MUSCLE = int(mujoco.mjtDyn.mjDYN_MUSCLE)
 _DYN_INTEGRATOR = int(mujoco.mjtDyn.mjDYN_INTEGRATOR)
-_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+_HINGE, _SLIDE = HINGE, SLIDE
 
 
 def actuator_kind(m: mujoco.MjModel, i: int) -> str:

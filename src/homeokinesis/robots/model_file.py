@@ -108,7 +108,15 @@ import numpy as np
 
 from homeokinesis.config import param, validate
 from homeokinesis.errors import ConfigError, ModelError
-from homeokinesis.robots.actuators import MOTOR_CHOICES, add_servos, length_range, motor_maps
+from homeokinesis.robots.actuators import (
+    HINGE,
+    JOINT_TRANSMISSIONS,
+    MOTOR_CHOICES,
+    SLIDE,
+    add_servos,
+    length_range,
+    motor_maps,
+)
 from homeokinesis.robots.base import Robot
 from homeokinesis.robots.registry import RobotEntry
 
@@ -183,9 +191,9 @@ SIZE_FIELDS = (
 )
 
 # as plain ints: MjModel's arrays hold ints, which do not compare equal to the enums
-_JOINT_TRN = (int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtTrn.mjTRN_JOINTINPARENT))
+_JOINT_TRN = JOINT_TRANSMISSIONS
 _FLOOR_GEOMS = (int(mujoco.mjtGeom.mjGEOM_PLANE), int(mujoco.mjtGeom.mjGEOM_HFIELD))
-_HINGE, _SLIDE = int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE)
+_HINGE, _SLIDE = HINGE, SLIDE
 _JOINT_TYPES = {0: "free", 1: "ball", 2: "slide", 3: "hinge"}
 _INTEGRATOR_NAMES = {
     int(mujoco.mjtIntegrator.mjINT_EULER): "euler",
@@ -739,13 +747,10 @@ def _moved_joints(m: mujoco.MjModel) -> list[int]:
             continue
         bodies = _moved_bodies(m, i)
         if trn == int(mujoco.mjtTrn.mjTRN_TENDON):
-            for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t])):
-                if int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT):
-                    more.add(int(m.wrap_objid[w]))
-            if all(
-                int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT)
-                for w in range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t]))
-            ):
+            wraps = range(int(m.tendon_adr[t]), int(m.tendon_adr[t] + m.tendon_num[t]))
+            joint = [int(m.wrap_type[w]) == int(mujoco.mjtWrap.mjWRAP_JOINT) for w in wraps]
+            more.update(int(m.wrap_objid[w]) for w, j in zip(wraps, joint) if j)
+            if all(joint):
                 bodies = []  # a fixed tendon moves its own joints only
         for b in bodies:
             while b > 0:
