@@ -5,7 +5,7 @@ Run: .venv/bin/python benchmarks/bench_finish.py [RUN_DIR ...] [--repeats 5] [--
 
 For each run directory, in one process: a first finish (cold: imports, font and text
 caches), then ``--repeats`` finishes, each timing ``write_metrics``, ``make_plots`` and
-``write_report`` one after the other as ``experiment.rundir.finish`` calls them, with the
+``write_report`` one after the other as ``analysis.finish.finish`` calls them, with the
 analysis's read cache (and the SHA-256 cache of a run with a manifest) emptied before each
 repeat, so every repeat reads the logs from disk, as a run's one finish does. Medians of
 wall and CPU seconds (this process's, with its reading threads); CPU seconds are the
@@ -14,7 +14,7 @@ report.html are rewritten in place.
 
 ``--full-run`` also times a whole ``homeokinesis run SCENARIO --quiet`` in a subprocess
 (default: snake, its default 200 000 steps), split into the finish (timed inside that
-process around ``rundir.finish``) and the rest (start-up, the loop, checkpoints).
+process around ``analysis.finish.finish``) and the rest (start-up, the loop, checkpoints).
 
 To compare with an older tree, run this script with ``PYTHONPATH=OLD/src`` and
 ``--save base.json``, then with the current tree and ``--compare base.json``.
@@ -34,19 +34,19 @@ from pathlib import Path
 
 PARTS = ("write_metrics", "make_plots", "write_report")
 
-#: Run in the subprocess of --full-run: times rundir.finish inside the run's own process.
+#: Run in the subprocess of --full-run: times analysis.finish.finish inside the run's own process.
 _DRIVER = """
 import sys, time
 from homeokinesis import cli
-from homeokinesis.experiment import rundir
-inner = rundir.finish
+from homeokinesis.analysis import finish as finishing
+inner = finishing.finish
 def finish(run_dir):
     t = time.perf_counter()
     try:
         return inner(run_dir)
     finally:
         print(f"FINISH_S {time.perf_counter() - t:.4f}", file=sys.stderr)
-rundir.finish = finish
+finishing.finish = finish
 sys.exit(cli.main(sys.argv[1:]))
 """
 
@@ -117,7 +117,7 @@ def _clear_cache() -> None:
     else:
         cache.clear()
     try:
-        from homeokinesis.experiment import manifest
+        from homeokinesis.storage import manifest
     except ImportError:
         return
     getattr(manifest, "_HASHED", {}).clear()

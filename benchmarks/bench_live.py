@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from homeokinesis.experiment.config import build_config
-from homeokinesis.experiment.live import attach_live
-from homeokinesis.experiment.runner import Simulation
+from homeokinesis.run.config import build_config
+from homeokinesis.run.runner import Simulation
+from homeokinesis.watch.live import attach_live
 
 
 def main() -> None:

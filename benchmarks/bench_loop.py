@@ -22,8 +22,8 @@ import numpy as np
 
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.controllers import RULES
-from homeokinesis.experiment.config import build_config
-from homeokinesis.experiment.runner import Simulation
+from homeokinesis.run.config import build_config
+from homeokinesis.run.runner import Simulation
 
 
 def main() -> None:

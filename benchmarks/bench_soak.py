@@ -39,8 +39,8 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from homeokinesis.controllers import RULES
-from homeokinesis.experiment import rundir, runner
-from homeokinesis.experiment.config import build_config
+from homeokinesis.run import rundir, runner
+from homeokinesis.run.config import build_config
 
 SCENARIOS = ("snake", "snake-cage", "stamper")
 

@@ -47,7 +47,7 @@ print(time.perf_counter() - t)
 _RUN_CHILD = """
 import sys, tempfile, time
 t0 = time.perf_counter()
-from homeokinesis.experiment.sweep import Job, plan, run_point
+from homeokinesis.sweeps.sweep import Job, plan, run_point
 t1 = time.perf_counter()
 times = []
 with tempfile.TemporaryDirectory() as tmp:

@@ -3,7 +3,7 @@
 Run: .venv/bin/python benchmarks/bench_sweep.py [--runs 8] [--steps 20000] [--backend B]
 [--repeat 3] [--ideal] [--spin] [--outside] [--cli]
 
-Each measurement is one :func:`homeokinesis.experiment.sweep.run_sweep` of the default
+Each measurement is one :func:`homeokinesis.sweeps.sweep.run_sweep` of the default
 snake over ``--runs`` seeds into a fresh folder, as ``homeokinesis sweep snake --seeds
 0-7 --steps 20000 --workers W [--backend ray]`` runs it, without the sweep's report
 page (the same for every measurement), in this process, after one untimed sweep of one
@@ -50,7 +50,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from homeokinesis.experiment.sweep import run_sweep
+from homeokinesis.sweeps.sweep import run_sweep
 
 
 def measure(

@@ -84,7 +84,7 @@ def test_a_folder_that_is_no_run(capsys, tmp_path, command):
 
 
 def test_view_says_how_to_open_the_recording(capsys, tmp_path, monkeypatch):
-    from homeokinesis.experiment import live
+    from homeokinesis.watch import live
 
     (tmp_path / "config.toml").write_text('scenario = "snake"\n')
     monkeypatch.setattr(live, "view_run", lambda run_dir, to: Path(run_dir) / "run.rrd")

@@ -40,7 +40,7 @@ def test_nested_paths_and_set_values():
 
 
 def test_an_index_part_sets_one_entry_of_a_tuple_of_settings():
-    from homeokinesis.experiment.config import scenario
+    from homeokinesis.run.config import scenario
 
     cfg = scenario("stamper")
     moved = replace_path(cfg, "events.0.pos", parse_value("[3.8, 3.7]"))
@@ -73,7 +73,7 @@ def test_every_setting_is_described():
 
 
 def test_fixed_length_tuples_are_checked_element_by_element():
-    from homeokinesis.robots.world import WorldConfig
+    from homeokinesis.worlds.arena import WorldConfig
 
     assert from_mapping(WorldConfig, {"offscreen_size": [640, 480]}).offscreen_size == (640, 480)
     with pytest.raises(ConfigError, match=r"offscreen_size\[1\]"):
@@ -103,7 +103,7 @@ NON_FINITE_TEXTS = ["inf", "-inf", "+inf", "nan", "1e309", "-1e309"]
     ],
 )
 def test_a_set_float_must_be_finite(key, text):
-    from homeokinesis.experiment.config import build_config
+    from homeokinesis.run.config import build_config
 
     with pytest.raises(ConfigError) as exc:
         build_config("snake", settings=[(key, text)])
@@ -124,7 +124,7 @@ def test_a_set_float_must_be_finite(key, text):
     ],
 )
 def test_a_float_inside_a_list_must_be_finite(key, value, name, text):
-    from homeokinesis.experiment.config import build_config
+    from homeokinesis.run.config import build_config
 
     with pytest.raises(ConfigError) as exc:
         build_config("stamper", settings=[(key, value.format(text))])
@@ -133,8 +133,8 @@ def test_a_float_inside_a_list_must_be_finite(key, value, name, text):
 
 @pytest.mark.parametrize("text", NON_FINITE_TEXTS)
 def test_a_config_file_float_must_be_finite(text, tmp_path):
-    from homeokinesis.experiment.config import RunConfig, build_config
-    from homeokinesis.experiment.rundir import load_config_file
+    from homeokinesis.run.config import RunConfig, build_config
+    from homeokinesis.storage.tomlfile import load_config_file
 
     docs = {
         "control_interval": f"control_interval = {text}\n",
@@ -162,8 +162,8 @@ def test_a_config_file_float_must_be_finite(text, tmp_path):
 def test_a_float_built_in_python_must_be_finite_too():
     import math
 
-    from homeokinesis.experiment.config import Event, RunConfig
-    from homeokinesis.robots.world import WorldConfig
+    from homeokinesis.run.config import Event, RunConfig
+    from homeokinesis.worlds.arena import WorldConfig
 
     # WorldConfig checks some of its floats itself; RunConfig's validation covers the rest
     with pytest.raises(ConfigError, match=r"^world\.floor_half_size = inf: it must be a finite"):
@@ -207,7 +207,7 @@ def test_a_setting_may_allow_infinity_where_it_says_so():
 
 
 def test_a_tag_that_is_a_list_or_a_table_is_not_valid():
-    from homeokinesis.experiment.config import RunConfig, scenario
+    from homeokinesis.run.config import RunConfig, scenario
 
     for doc, key in [
         ({"controller": {"rule": [1]}}, "controller.rule"),
@@ -221,7 +221,7 @@ def test_a_tag_that_is_a_list_or_a_table_is_not_valid():
 
 
 def test_an_index_must_be_a_plain_number_of_an_entry():
-    from homeokinesis.experiment.config import scenario
+    from homeokinesis.run.config import scenario
 
     with pytest.raises(ConfigError, match="valid indices 0-1"):
         replace_path(scenario("stamper"), "events.².pos", [1.0, 2.0])
@@ -230,7 +230,7 @@ def test_an_index_must_be_a_plain_number_of_an_entry():
 
 
 def test_a_missing_required_setting_is_named():
-    from homeokinesis.robots.world import WorldConfig
+    from homeokinesis.worlds.arena import WorldConfig
 
     with pytest.raises(
         ConfigError, match=r"^obstacles\[0\]: Obstacle needs the setting\(s\) pos, size"
@@ -239,7 +239,7 @@ def test_a_missing_required_setting_is_named():
 
 
 def test_errors_of_nested_settings_carry_their_path():
-    from homeokinesis.experiment.config import RunConfig
+    from homeokinesis.run.config import RunConfig
 
     with pytest.raises(ConfigError, match=r"^controller\.clip_c = -1\.0 is out of range"):
         from_mapping(RunConfig, {"controller": {"clip_c": -1}})
@@ -252,7 +252,7 @@ def test_errors_of_nested_settings_carry_their_path():
 
 
 def test_messages_are_one_short_line():
-    from homeokinesis.experiment.config import scenario
+    from homeokinesis.run.config import scenario
 
     with pytest.raises(ConfigError) as exc:
         from_mapping(HomeokineticConfig, {"eps_c": "x" * 1000})
@@ -273,7 +273,7 @@ def test_parse_value_takes_one_value_or_the_text():
 
 
 def _scenario_rules() -> list[tuple[str, str | None]]:
-    from homeokinesis.experiment.config import SCENARIOS
+    from homeokinesis.run.config import SCENARIOS
 
     return [(name, rule) for name in SCENARIOS for rule in (None, "sox", "dep")]
 
@@ -282,8 +282,8 @@ def _scenario_rules() -> list[tuple[str, str | None]]:
 def test_every_scenario_reads_back_from_its_toml(name, rule, tmp_path):
     import tomllib
 
-    from homeokinesis.experiment.config import RunConfig, scenario
-    from homeokinesis.experiment.rundir import load_config_file, to_toml
+    from homeokinesis.run.config import RunConfig, scenario
+    from homeokinesis.storage.tomlfile import load_config_file, to_toml
 
     cfg = scenario(name, rule=rule)
     text = to_toml(to_mapping(cfg))
@@ -296,7 +296,7 @@ def test_toml_leaves_none_out_and_keeps_every_number_exactly():
     import math
     import tomllib
 
-    from homeokinesis.experiment.rundir import to_toml
+    from homeokinesis.storage.tomlfile import to_toml
 
     numbers = {
         "small": 1e-05,
@@ -330,7 +330,7 @@ def test_toml_leaves_none_out_and_keeps_every_number_exactly():
 
 
 def _load_error(path) -> str:
-    from homeokinesis.experiment.rundir import load_config_file
+    from homeokinesis.storage.tomlfile import load_config_file
 
     with pytest.raises(ConfigError) as exc:
         load_config_file(path)

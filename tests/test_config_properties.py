@@ -26,8 +26,8 @@ from hypothesis import strategies as st
 
 from homeokinesis.config import field_names, from_mapping, tagged_union, to_mapping
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment.config import RunConfig, build_config
-from homeokinesis.experiment.rundir import load_config_file, to_toml
+from homeokinesis.run.config import RunConfig, build_config
+from homeokinesis.storage.tomlfile import load_config_file, to_toml
 
 # each test well under 5 s; no example database in the source tree
 FAST = settings(

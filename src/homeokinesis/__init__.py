@@ -14,6 +14,7 @@ if "MUJOCO_GL" not in _os.environ and not (
 ):
     _os.environ["MUJOCO_GL"] = "egl"
 
+from homeokinesis._version import __version__
 from homeokinesis.controllers import (
     Controller,
     Homeokinetic,
@@ -33,8 +34,6 @@ from homeokinesis.errors import (
     ModelError,
     SensorError,
 )
-
-__version__ = "0.1.0"
 
 __all__ = [
     "Batched",

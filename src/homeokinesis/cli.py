@@ -24,8 +24,8 @@ def _settings(items: list[str] | None) -> list[tuple[str, str]]:
 
 
 def _run_config(args: argparse.Namespace):
-    from homeokinesis.experiment.config import build_config
-    from homeokinesis.experiment.rundir import load_config_file
+    from homeokinesis.run.config import build_config
+    from homeokinesis.storage.tomlfile import load_config_file
 
     cfg = build_config(
         args.scenario,
@@ -46,7 +46,8 @@ def _run_config(args: argparse.Namespace):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment import rundir
+    from homeokinesis.analysis.finish import finish
+    from homeokinesis.run import rundir
 
     cfg = _run_config(args)
     if args.view and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
@@ -67,22 +68,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"run directory: {out}", file=sys.stderr)
     stream = None
     if args.live:
-        from homeokinesis.experiment.live import attach_live  # only here: rerun is optional
+        from homeokinesis.watch.live import attach_live  # only here: rerun is optional
 
         stream = attach_live(sim, args.live)
     try:
         if args.view:
             _run_with_viewer(sim, cfg.steps)
-            rundir.finish(out)
+            finish(out)
         else:
-            rundir.execute(sim, cfg.steps, progress=not args.quiet)
+            rundir.execute(sim, cfg.steps, finish=finish, progress=not args.quiet)
     finally:
         if stream is not None:
             stream.close()
     _summary(out)
     if args.video and not sim.interrupted:
         from homeokinesis.analysis.report import write_report
-        from homeokinesis.experiment.clips import video_path
+        from homeokinesis.watch.clips import video_path
 
         target = video_path(out)
         print(f"rendering {target.name} (the whole run, in clips) ...", file=sys.stderr)
@@ -97,8 +98,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 def render_run_video(run_dir: Path, **options: Any) -> Path:
     """Render a run's video with its robot's renderer (its registry entry's ``video``)."""
-    from homeokinesis.experiment.rundir import read_config
-    from homeokinesis.robots.registry import robot_entry
+    from homeokinesis.run.config import read_config
+    from homeokinesis.worlds.registry import robot_entry
 
     entry = robot_entry(read_config(run_dir).robot)
     if entry.video is None:
@@ -158,7 +159,8 @@ def _rl_run(path: Path) -> bool:
 
 
 def _cmd_resume(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment import rundir
+    from homeokinesis.analysis.finish import finish
+    from homeokinesis.run import rundir
 
     if _rl_run(Path(args.dir)):
         raise HomeokinesisError(
@@ -167,14 +169,14 @@ def _cmd_resume(args: argparse.Namespace) -> int:
         )
     sim = rundir.resume(Path(args.dir), steps=args.steps)
     print(f"resuming {args.dir} at step {sim.step} of {sim.cfg.steps}", file=sys.stderr)
-    rundir.execute(sim, sim.cfg.steps, progress=not args.quiet)
+    rundir.execute(sim, sim.cfg.steps, finish=finish, progress=not args.quiet)
     _summary(Path(args.dir))
     return 128 + sim.stop_signal if sim.interrupted and sim.stop_signal else 0
 
 
 def _run_dir_arg(path: str, command: str) -> Path:
     """``path`` as a run directory, or the one-line error the other commands give."""
-    from homeokinesis.experiment.rundir import is_run_dir
+    from homeokinesis.storage.layout import is_run_dir
 
     run_dir = Path(path)
     if not is_run_dir(run_dir):
@@ -200,7 +202,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_set(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment import control
+    from homeokinesis.run import control
 
     [(key, value)] = _settings([args.setting])
     step = control.request(Path(args.dir), key, value, agent=args.agent or "")
@@ -209,7 +211,7 @@ def _cmd_set(args: argparse.Namespace) -> int:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment.live import view_run
+    from homeokinesis.watch.live import view_run
 
     out = view_run(_run_dir_arg(args.dir, "view"), args.to)
     if out is not None:
@@ -235,7 +237,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_video(args: argparse.Namespace) -> int:
-    from homeokinesis.experiment.clips import video_path
+    from homeokinesis.watch.clips import video_path
 
     run_dir = Path(args.dir)
     target = video_path(run_dir, args.out, overwrite=args.overwrite)
@@ -282,7 +284,7 @@ GENERIC_COLUMNS = (
 def _summary_columns(robot: Any) -> tuple[tuple[str, str], ...]:
     """(label, dotted metrics key) of a robot's summary table (its registry entry's)."""
     from homeokinesis.errors import ConfigError
-    from homeokinesis.robots.registry import robot_entry
+    from homeokinesis.worlds.registry import robot_entry
 
     try:
         return robot_entry(str(robot)).summary or GENERIC_COLUMNS
@@ -312,13 +314,13 @@ def _seeds(text: str) -> list[int]:
 
 def _cmd_list(args: argparse.Namespace) -> int:
     from homeokinesis.controllers import RULES
-    from homeokinesis.experiment.config import SCENARIOS
-    from homeokinesis.robots.registry import robots
+    from homeokinesis.run.config import SCENARIOS
+    from homeokinesis.worlds.registry import robots
 
     if args.model:
-        from homeokinesis.experiment.config import build_config
-        from homeokinesis.experiment.rundir import load_config_file
         from homeokinesis.robots.model_file import describe_wiring
+        from homeokinesis.run.config import build_config
+        from homeokinesis.storage.tomlfile import load_config_file
 
         cfg = build_config(
             args.model,
@@ -358,7 +360,7 @@ def _list_settings(name: str, rule: str | None) -> None:
     import json
 
     from homeokinesis.config import describe, to_mapping
-    from homeokinesis.experiment.config import scenario
+    from homeokinesis.run.config import scenario
 
     base = scenario(name, rule=rule)
     print(
@@ -426,7 +428,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="homeokinesis",
         description="Self-organising robot control by the homeokinetic rule (Der et al. 2006).",
     )
-    from homeokinesis import __version__
+    from homeokinesis._version import __version__
 
     p.add_argument("--version", action="version", version=f"homeokinesis {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -518,7 +520,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     v.set_defaults(func=_cmd_video)
 
-    from homeokinesis.experiment import sweep_cli
+    from homeokinesis.sweeps import cli as sweep_cli
 
     sweep_cli.add_parser(sub)
 
@@ -565,7 +567,7 @@ def main(argv: list[str] | None = None) -> int:
     Exit status: 0 done; 2 an error (one line on stderr: what was wrong and what to do);
     128 + signal when stopped by one (130 Ctrl-C, 143 SIGTERM), whenever it comes.
     """
-    from homeokinesis.experiment import interrupts
+    from homeokinesis.run import interrupts
 
     previous = interrupts.install()  # SIGTERM outside a run's loop: a message and 143
     args = None
@@ -602,7 +604,7 @@ def _did_you_mean(message: str, name: str | None) -> str:
     scenario ``name`` is unknown and a scenario's name is close to it."""
     import difflib
 
-    from homeokinesis.experiment.config import SCENARIOS
+    from homeokinesis.run.config import SCENARIOS
 
     head = f"unknown scenario {name!r}"
     if not name or not message.startswith(head):

@@ -115,7 +115,7 @@ def test_a_run_and_its_metrics_import_neither_pandas_nor_pyarrow_dataset(tmp_pat
     pytest.importorskip("pandas")  # without it installed the test would say nothing
     code = f"""
 import sys
-from homeokinesis.experiment.sweep import Job, plan, run_point
+from homeokinesis.sweeps.sweep import Job, plan, run_point
 point = plan("snake", seeds=[0], steps=300)[0]
 result = run_point(Job(point.cfg, point.name, {str(tmp_path)!r}, True, "", False, ()))
 assert result["status"] == "ok" and result["metrics"], result

@@ -245,8 +245,8 @@ def test_the_onset_of_an_angle_sensing_snake_uses_its_joint_speed(tmp_path):
     import dataclasses
 
     from homeokinesis.config import replace_path
-    from homeokinesis.experiment import rundir
-    from homeokinesis.experiment.config import scenario
+    from homeokinesis.run import rundir
+    from homeokinesis.run.config import scenario
 
     cfg = replace_path(scenario("snake"), "body.sensors", "angle")
     cfg = dataclasses.replace(cfg, steps=1500, chunk_steps=500, checkpoint_every=1500)

@@ -414,7 +414,7 @@ def test_every_metric_the_analysis_writes_has_a_definition(
 
 
 def test_key_metrics_are_defined():
-    from homeokinesis.robots.registry import robots
+    from homeokinesis.worlds.registry import robots
 
     keys = [metric_docs.key_metrics(name) for name in robots()]
     for names in (*keys, metric_docs.GENERIC_KEY_METRICS):

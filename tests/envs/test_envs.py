@@ -15,8 +15,8 @@ import homeokinesis.envs as henvs
 from homeokinesis.config import replace_path
 from homeokinesis.controllers import make_controller
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment.config import scenario
-from homeokinesis.experiment.runner import Simulation
+from homeokinesis.run.config import scenario
+from homeokinesis.run.runner import Simulation
 from homeokinesis.wiring import Wiring
 
 IDS = sorted(henvs.ENV_IDS)

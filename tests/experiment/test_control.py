@@ -16,7 +16,7 @@ import pytest
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import HomeokinesisError
-from homeokinesis.experiment import control, rundir
+from homeokinesis.run import control, rundir
 
 
 def test_a_change_reaches_the_run_and_a_rerun_from_its_config_replays_it(tmp_path, capsys):

@@ -27,11 +27,12 @@ import pytest
 from homeokinesis.analysis.logs import has_stream, read_meta, read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment import manifest, rundir, runner
-from homeokinesis.experiment.config import scenario
-from homeokinesis.experiment.interrupts import Interrupted
-from homeokinesis.experiment.lock import InUseError
-from homeokinesis.experiment.storage import WriteError
+from homeokinesis.run import rundir, runner
+from homeokinesis.run.config import scenario
+from homeokinesis.run.interrupts import Interrupted
+from homeokinesis.storage import manifest
+from homeokinesis.storage.files import WriteError
+from homeokinesis.storage.lock import InUseError
 
 
 def small(**kw):
@@ -466,7 +467,7 @@ def test_a_disk_too_full_to_start_keeps_nothing(tmp_path, capsys):
 
 
 def test_a_disk_full_at_start_via_the_write_hook_keeps_nothing(tmp_path, monkeypatch):
-    import homeokinesis.experiment.storage as storage
+    import homeokinesis.storage.files as storage
 
     real = storage.os.replace
 
@@ -551,11 +552,12 @@ def test_a_signal_while_plotting_is_a_message_and_its_exit_status(
     assert "Traceback" not in capsys.readouterr().err
     sim = rundir.create(small(steps=300), tmp_path / "r")
     sim.run(300, final=False)
-    monkeypatch.setattr(rundir, "finish", lambda d: (_ for _ in ()).throw(KeyboardInterrupt))
     with pytest.raises(
         Interrupted, match="while making the metrics, plots and report.*homeokinesis plot"
     ):
-        rundir.execute(sim, 300, progress=False)
+        rundir.execute(
+            sim, 300, finish=lambda d: (_ for _ in ()).throw(KeyboardInterrupt), progress=False
+        )
     assert not sim.lock.held
 
 

@@ -13,8 +13,8 @@ import pytest
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import build_config
+from homeokinesis.run import rundir
+from homeokinesis.run.config import build_config
 
 
 class _Unsaveable(gymnasium.Env):

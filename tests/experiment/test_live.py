@@ -11,15 +11,15 @@ import pytest
 
 from homeokinesis.analysis.logs import read_meta, read_stream
 from homeokinesis.errors import HomeokinesisError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import Event, build_config
+from homeokinesis.run import rundir
+from homeokinesis.run.config import Event, build_config
 
 rr = pytest.importorskip("rerun", reason="rerun-sdk is not installed (the [live] extra)")
 pytest.importorskip(
     "datafusion", reason="Rerun's dataframe API needs datafusion (rerun-sdk[catalog])"
 )
 
-from homeokinesis.experiment.live import (  # noqa: E402 (after the skips)
+from homeokinesis.watch.live import (  # noqa: E402 (after the skips)
     MATRIX_EVERY,
     AgentColumns,
     Columns,
@@ -213,7 +213,7 @@ def test_tensor_columns_match_reruns_own_conversion():
 
 
 def test_targets_are_checked(tmp_path, monkeypatch):
-    from homeokinesis.experiment.runner import Simulation
+    from homeokinesis.run.runner import Simulation
 
     sim = Simulation(build_config("snake", steps=10), tmp_path / "r")
     with pytest.raises(HomeokinesisError, match=r"serve.*\.rrd"):
@@ -237,9 +237,9 @@ def test_connect_help_names_the_browser_url_and_the_native_viewer():
 def test_a_run_without_live_does_not_import_rerun(tmp_path):
     code = (
         "import sys\n"
-        "import homeokinesis.cli, homeokinesis.experiment.live\n"
-        "from homeokinesis.experiment.config import build_config\n"
-        "from homeokinesis.experiment.runner import Simulation\n"
+        "import homeokinesis.cli, homeokinesis.watch.live\n"
+        "from homeokinesis.run.config import build_config\n"
+        "from homeokinesis.run.runner import Simulation\n"
         f"Simulation(build_config('snake', steps=1000), {str(tmp_path / 'r')!r}).run(1000)\n"
         "assert 'rerun' not in sys.modules, 'rerun was imported'\n"
     )
@@ -275,7 +275,7 @@ def quat_rotate(q_xyzw, v):
 
 
 def test_every_geom_type_becomes_a_posed_shape(tmp_path):
-    from homeokinesis.experiment.live import Bodies, Layout, Sender
+    from homeokinesis.watch.live import Bodies, Layout, Sender
 
     model = mujoco.MjModel.from_xml_string(SHAPES_XML)
     data = mujoco.MjData(model)

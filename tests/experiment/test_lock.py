@@ -12,8 +12,8 @@ import time
 import pytest
 
 from homeokinesis.cli import main
-from homeokinesis.experiment.lock import LOCK_NAME, InUseError, RunLock
-from homeokinesis.experiment.rundir import is_run_dir
+from homeokinesis.storage.layout import is_run_dir
+from homeokinesis.storage.lock import LOCK_NAME, InUseError, RunLock
 
 
 def test_a_finished_run_keeps_no_lock_and_is_still_a_run(tmp_path, capsys):

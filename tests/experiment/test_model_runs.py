@@ -14,12 +14,12 @@ import pytest
 
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import Event, build_config, scenario
-from homeokinesis.experiment.runner import Simulation
-from homeokinesis.experiment.sweep import run_seeds
-from homeokinesis.experiment.video import render_video
 from homeokinesis.robots.model_file import file_sha256
+from homeokinesis.run import rundir
+from homeokinesis.run.config import Event, build_config, scenario
+from homeokinesis.run.runner import Simulation
+from homeokinesis.sweeps.sweep import run_seeds
+from homeokinesis.watch.video import render_video
 
 ASSETS = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets"
 
@@ -233,8 +233,8 @@ def test_a_checkpoint_from_before_the_new_settings_still_agrees_with_its_config(
     not differences when the checkpoint predates them and the config has them at the
     value the older runs behaved as; any other missing setting still is one."""
     from homeokinesis.config import from_mapping
-    from homeokinesis.experiment.config import RunConfig, upgrade_run_mapping
-    from homeokinesis.experiment.runner import config_differences, config_mapping
+    from homeokinesis.run.config import RunConfig, upgrade_run_mapping
+    from homeokinesis.run.runner import config_differences, config_mapping
 
     cfg = build_config(gym_model("hopper"))
     old = config_mapping(cfg)

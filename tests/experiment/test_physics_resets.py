@@ -12,9 +12,9 @@ import pytest
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import build_config, scenario
-from homeokinesis.experiment.runner import PHYSICS_EVENTS, RESETS_COLUMN, PhysicsReset, Simulation
+from homeokinesis.run import rundir
+from homeokinesis.run.config import build_config, scenario
+from homeokinesis.run.runner import PHYSICS_EVENTS, RESETS_COLUMN, PhysicsReset, Simulation
 
 # A 1 kg ball on a spring of 1.01e6 N/m: omega dt = 2.01 at the world's 2 ms step, past
 # the explicit spring's limit of 2, so a 1e-9 m offset grows 1.1-fold per physics step

@@ -11,7 +11,7 @@ import termios
 
 import pytest
 
-from homeokinesis.experiment.progress import ProgressBar
+from homeokinesis.run.progress import ProgressBar
 
 
 class Clock:
@@ -76,7 +76,7 @@ def test_a_terminal_gets_a_live_tqdm_bar(compiling):
 
 def test_stderr_redirected_to_a_pipe_gets_plain_lines():
     code = (
-        "from homeokinesis.experiment.progress import progress_bar\n"
+        "from homeokinesis.run.progress import progress_bar\n"
         "show = progress_bar(5000, interval=0.0)\n"
         "for step in range(1000, 5001, 1000):\n"
         "    show(step)\n"
@@ -129,7 +129,7 @@ def test_a_kernel_needs_compiling_until_numba_caches_it(tmp_path):
     code = (
         "import sys; sys.path.insert(0, sys.argv[1])\n"
         "from kern import twice\n"
-        "from homeokinesis.experiment.progress import needs_compiling\n"
+        "from homeokinesis.run.progress import needs_compiling\n"
         "before = needs_compiling(twice)\n"
         "twice(2.0)\n"
         "print(before, needs_compiling(twice))\n"
@@ -153,7 +153,7 @@ def test_the_controllers_compile_estimate(monkeypatch):
     import numba
 
     from homeokinesis.controllers.base import Kernel
-    from homeokinesis.experiment.progress import COMPILE_SECONDS, compile_estimate
+    from homeokinesis.run.progress import COMPILE_SECONDS, compile_estimate
 
     @numba.njit  # no cache: compiled in every process, until it is called
     def step_one(x):

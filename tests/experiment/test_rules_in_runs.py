@@ -11,9 +11,9 @@ from homeokinesis.cli import main
 from homeokinesis.config import from_mapping
 from homeokinesis.controllers import RULES
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import RunConfig, build_config
-from homeokinesis.experiment.rundir import load_config_file
+from homeokinesis.run import rundir
+from homeokinesis.run.config import RunConfig, build_config
+from homeokinesis.storage.tomlfile import load_config_file
 
 ALL = sorted(RULES)
 

@@ -19,12 +19,12 @@ import pytest
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.config import from_mapping
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import Event, Placement, RunConfig, scenario
-from homeokinesis.experiment.rundir import load_config_file
-from homeokinesis.experiment.runner import Simulation, latest_checkpoint
-from homeokinesis.experiment.storage import ZSTD_MAGIC, load_pickle
-from homeokinesis.robots.world import Obstacle
+from homeokinesis.run import rundir
+from homeokinesis.run.config import Event, Placement, RunConfig, scenario
+from homeokinesis.run.runner import Simulation, latest_checkpoint
+from homeokinesis.storage.files import ZSTD_MAGIC, load_pickle
+from homeokinesis.storage.tomlfile import load_config_file
+from homeokinesis.worlds.arena import Obstacle
 
 
 def small(name="snake", **kw):
@@ -362,7 +362,7 @@ def test_list_shows_every_nested_setting_of_a_scenario(capsys):
 
 
 def test_a_failing_chunk_write_is_reported_not_lost(tmp_path):
-    from homeokinesis.experiment.logs import ChunkWriter
+    from homeokinesis.storage.chunks import ChunkWriter
 
     w = ChunkWriter(tmp_path / "missing-dir", "signals", ["step", "a"], 4)
     row = w.next_row()
@@ -402,7 +402,7 @@ def test_listeners_see_every_logged_row_once(tmp_path):
     ],
 )
 def test_set_param_events_are_validated_with_the_config(event, match):
-    from homeokinesis.experiment.config import build_config
+    from homeokinesis.run.config import build_config
 
     with pytest.raises(ConfigError, match=match):
         build_config("snake", settings=[("events", f"[{event}]")])

@@ -10,7 +10,7 @@ import pytest
 
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.analysis.metrics import ONSET_THRESHOLD
-from homeokinesis.experiment.sweep import run_seeds
+from homeokinesis.sweeps.sweep import run_seeds
 
 SEEDS = (0, 1, 2, 3, 4)
 STEPS = 200_000

@@ -13,8 +13,8 @@ import pytest
 
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.analysis.stamper import OSC_THRESHOLD, window_amplitude
-from homeokinesis.experiment.sweep import run_seeds
 from homeokinesis.robots.stamper import CORNER_STEP
+from homeokinesis.sweeps.sweep import run_seeds
 
 SEEDS = (0, 1, 2, 3, 4)
 

@@ -6,9 +6,9 @@ import json
 import numpy as np
 
 from homeokinesis.analysis.logs import read_stream
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.config import scenario
 from homeokinesis.robots.stamper import CORNER
+from homeokinesis.run import rundir
+from homeokinesis.run.config import scenario
 
 
 def test_corner_scenario_moves_the_robot_and_the_sensors_see_the_walls(tmp_path):

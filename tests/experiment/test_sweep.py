@@ -18,9 +18,10 @@ from hypothesis import strategies as st
 
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment.config import build_config
-from homeokinesis.experiment.storage import load_pickle
-from homeokinesis.experiment.sweep import (
+from homeokinesis.run.config import build_config
+from homeokinesis.storage.files import load_pickle
+from homeokinesis.sweeps.cli import summary_lines
+from homeokinesis.sweeps.sweep import (
     FIXED_COLUMNS,
     TABLE_NAME,
     THREAD_ENV,
@@ -37,7 +38,6 @@ from homeokinesis.experiment.sweep import (
     sweep_options,
     write_table,
 )
-from homeokinesis.experiment.sweep_cli import summary_lines
 
 STEPS = 300
 # gravity the physics cannot take: MuJoCo resets the state in step 0 (a real blow-up),
@@ -214,7 +214,7 @@ def test_a_sweep_imports_neither_pandas_nor_pyarrow_dataset(tmp_path):
     pytest.importorskip("pandas")  # without it installed the test would say nothing
     code = f"""
 import sys
-from homeokinesis.experiment.sweep import run_sweep
+from homeokinesis.sweeps.sweep import run_sweep
 for seeds in ([0], [0, 1]):  # the second reads the table of the first (a resume)
     result = run_sweep("snake", {str(tmp_path)!r}, seeds=seeds, steps=200, progress=False,
                        report=False)
@@ -357,7 +357,7 @@ def _worker_state() -> dict:
 
 @pytest.mark.parametrize("fork", [True, False], ids=["forked-here", "fork-server"])
 def test_local_workers_are_single_threaded_warm_and_the_environment_is_restored(fork, monkeypatch):
-    from homeokinesis.experiment import sweep
+    from homeokinesis.sweeps import sweep
 
     monkeypatch.setattr(sweep, "_can_fork", lambda: fork)
     before = {k: os.environ.get(k) for k in THREAD_ENV}
@@ -376,7 +376,7 @@ def test_local_workers_are_single_threaded_warm_and_the_environment_is_restored(
 
 
 def test_workers_are_forked_here_only_while_no_other_thread_runs():
-    from homeokinesis.experiment.sweep import _can_fork
+    from homeokinesis.sweeps.sweep import _can_fork
 
     # other tests may leave threads of their own (Ray's, Rerun's) in this process
     alone = threading.active_count() == 1
@@ -469,7 +469,7 @@ def test_local_and_ray_backends_give_the_same_run_directories_and_rows(tmp_path,
 
 def test_a_sweeps_runs_match_a_single_run(tmp_path):
     """A sweep's run is the run `homeokinesis run` makes of the same config."""
-    from homeokinesis.experiment import rundir
+    from homeokinesis.run import rundir
 
     result = run_sweep("snake", tmp_path / "s", seeds=[1], steps=STEPS, workers=1, progress=False)
     cfg = build_config("snake", steps=STEPS, seed=1)
@@ -481,7 +481,7 @@ def test_a_sweeps_runs_match_a_single_run(tmp_path):
 
 
 def test_the_sweep_command_draws_plots_unless_told_not_to(monkeypatch, tmp_path):
-    from homeokinesis.experiment import sweep
+    from homeokinesis.sweeps import sweep
 
     seen = []
 

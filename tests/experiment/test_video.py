@@ -22,11 +22,11 @@ from homeokinesis.analysis.report import render_report
 from homeokinesis.cli import main
 from homeokinesis.controllers import RULES
 from homeokinesis.errors import HomeokinesisError
-from homeokinesis.experiment import rundir
-from homeokinesis.experiment.clips import Clip, plan_clips, video_path, write_video
-from homeokinesis.experiment.config import build_config, scenario
-from homeokinesis.experiment.runner import Simulation
-from homeokinesis.experiment.video import (
+from homeokinesis.run import rundir
+from homeokinesis.run.config import build_config, scenario
+from homeokinesis.run.runner import Simulation
+from homeokinesis.watch.clips import Clip, plan_clips, video_path, write_video
+from homeokinesis.watch.video import (
     FollowCamera,
     FrameRenderer,
     agent_roots,

@@ -11,7 +11,7 @@ import pytest
 
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.model_file import ModelConfig, ModelFile, file_sha256, inspect_model
-from homeokinesis.robots.world import WorldConfig, build_world
+from homeokinesis.worlds.arena import WorldConfig, build_world
 
 ASSETS = Path(gymnasium.__file__).parent / "envs" / "mujoco" / "assets"
 GYM_MODELS = {"ant": 8, "half_cheetah": 6, "swimmer": 2}

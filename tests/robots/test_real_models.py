@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from homeokinesis.errors import ConfigError
-from homeokinesis.experiment.config import build_config
 from homeokinesis.robots.model_file import ModelConfig, ModelFile, inspect_model
+from homeokinesis.run.config import build_config
 from homeokinesis.worlds.mujoco import MujocoWorld
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -11,7 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from homeokinesis.robots.registry import robots
+from homeokinesis.worlds.registry import robots
 
 PLUGIN = '''
 """A pendulum on a hinge, driven by a velocity servo: a robot from outside the package."""
@@ -21,8 +21,8 @@ import mujoco
 import numpy as np
 
 from homeokinesis.config import param, validate
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import RobotEntry, Scenario
+from homeokinesis.worlds.robot import Robot
+from homeokinesis.worlds.registry import RobotEntry, Scenario
 
 
 @dataclass(frozen=True)
@@ -76,7 +76,7 @@ class Pendulum(Robot):
 
 
 def _scenario():
-    from homeokinesis.experiment.config import Placement, RunConfig
+    from homeokinesis.run.config import Placement, RunConfig
 
     return RunConfig(scenario="pendulum", body=PendulumConfig(), steps=500,
                      agents=(Placement(prefix="pend0"),))

@@ -10,7 +10,7 @@ import pytest
 
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.snake import Snake, SnakeConfig
-from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings, model_xml
+from homeokinesis.worlds.arena import WorldConfig, build_world, check_no_warnings, model_xml
 
 CONTROL_INTERVAL = 0.01  # s, as in the experiments
 PITCH = (0.0, 1.0, 0.0)

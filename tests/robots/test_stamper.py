@@ -12,7 +12,7 @@ import pytest
 
 from homeokinesis.errors import ConfigError
 from homeokinesis.robots.stamper import Stamper, StamperConfig, free_swing_test, sensor_response
-from homeokinesis.robots.world import WorldConfig, build_world, check_no_warnings
+from homeokinesis.worlds.arena import WorldConfig, build_world, check_no_warnings
 
 CONTROL_INTERVAL = 0.01  # s, as in the experiments
 PREFIX = "stamper0/"
@@ -391,8 +391,8 @@ def test_config_is_frozen_with_help_on_every_field() -> None:
 
 
 def _corner_world_and_pose() -> tuple[WorldConfig, tuple[float, float], float]:
-    from homeokinesis.experiment.config import scenario
     from homeokinesis.robots.stamper import CORNER, CORNER_DISTANCE
+    from homeokinesis.run.config import scenario
 
     d = CORNER_DISTANCE / math.sqrt(2)
     return scenario("stamper").world, (CORNER[0] - d, CORNER[1] - d), math.pi / 4

@@ -10,7 +10,7 @@ import pytest
 
 from homeokinesis.errors import ConfigError, ModelError
 from homeokinesis.robots.snake import Snake, SnakeConfig
-from homeokinesis.robots.world import (
+from homeokinesis.worlds.arena import (
     Obstacle,
     WorldConfig,
     build_world,

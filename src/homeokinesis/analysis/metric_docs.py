@@ -126,7 +126,7 @@ AGENT_METRICS: dict[str, str] = {
     "center_area_165000": "Hull area of the centre's track up to step 165 000, m^2; null "
     "for a shorter run.",
     # a model file (any body)
-    # a Gymnasium environment's agent (worlds/gym.py: gym_metrics); rewards are logged only
+    # a Gymnasium environment's agent (robots/gym/world.py: gym_metrics); rewards are logged only
     "episodes": "Episodes begun in the logged steps: the first, plus one per reset.",
     "resets": "Resets of the environment: episodes that ended (terminated or truncated).",
     "episode_length_mean": "Mean length of the completed episodes, control steps (null if "
@@ -340,9 +340,9 @@ def definition(name: str) -> str | None:
 
 def key_metrics(robot: str | None) -> tuple[str, ...]:
     """The dotted names of the metrics a sweep shows for an agent of kind ``robot``: its
-    registry entry's summary columns (robots/registry.py), else the generic ones."""
+    registry entry's summary columns (worlds/registry.py), else the generic ones."""
     from homeokinesis.errors import ConfigError
-    from homeokinesis.robots.registry import robot_entry
+    from homeokinesis.worlds.registry import robot_entry
 
     try:
         summary = robot_entry(str(robot)).summary

@@ -447,7 +447,7 @@ def compute_metrics(run_dir: str | Path) -> dict:
 
 def _entry(agent: dict):
     """The registry entry of an agent's robot (meta.json), None for one not registered."""
-    from homeokinesis.robots.registry import robot_entry
+    from homeokinesis.worlds.registry import robot_entry
 
     try:
         return robot_entry(str(agent.get("robot")))
@@ -544,7 +544,7 @@ def speed_scale(run_dir: str | Path, log_every: int) -> float | None:
         return None
     with open(path, "rb") as fh:
         cfg = tomllib.load(fh)
-    from homeokinesis.experiment.config import upgrade_mapping
+    from homeokinesis.run.config import upgrade_mapping
 
     cfg = upgrade_mapping(cfg)
     entry = _entry({"robot": (cfg.get("body") or {}).get("robot")})

@@ -12,7 +12,7 @@ exchanges with the caller what the runner exchanges with the controllers:
 
 One ``step(action)`` writes the motors, advances the physics by ``config.substeps`` MuJoCo
 steps and reads the sensors: the same arithmetic in the same order as one control step
-of :class:`homeokinesis.experiment.runner.Simulation`, so driven with a controller's
+of :class:`homeokinesis.run.runner.Simulation`, so driven with a controller's
 outputs the observations equal the runner's sensor values bit for bit (tested).
 
 What the env does not do, because it is the experiment's part, not the world's:
@@ -35,11 +35,11 @@ import numpy as np
 from gymnasium import spaces
 
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment.config import RunConfig, set_setting
-from homeokinesis.experiment.config import scenario as scenario_config
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import robot_entry, robots
+from homeokinesis.run.config import RunConfig, set_setting
+from homeokinesis.run.config import scenario as scenario_config
 from homeokinesis.worlds.mujoco import MujocoWorld
+from homeokinesis.worlds.registry import robot_entry, robots
+from homeokinesis.worlds.robot import Robot
 
 REWARDS = ("none", "forward")
 """``reward`` choices: "none" (always 0.0) or "forward" (see :class:`HomeokinesisEnv`)."""
@@ -51,7 +51,7 @@ class ActionError(HomeokinesisError, ValueError):
 
 def sensor_bounds(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
     """The natural bounds ``(low, high)``, each ``(n_sensors,)``, of a robot's sensor values:
-    the robot's own (:meth:`homeokinesis.robots.base.Robot.sensor_bounds`; the stamper's
+    the robot's own (:meth:`homeokinesis.worlds.robot.Robot.sensor_bounds`; the stamper's
     IR values 0..1, -inf..inf where no finite bound holds for sure, as for the snake)."""
     return robot.sensor_bounds()
 
@@ -80,7 +80,7 @@ class HomeokinesisEnv(gym.Env[np.ndarray, np.ndarray]):
             unless ``config`` is given.
         config: a whole :class:`RunConfig` to use instead of the scenario's.
         settings: dotted settings applied to the config with
-            :func:`homeokinesis.experiment.config.set_setting`, e.g. ``{"snake.max_force": 80,
+            :func:`homeokinesis.run.config.set_setting`, e.g. ``{"snake.max_force": 80,
             "world.floor_friction": 0.5}`` (Python values, coerced where lossless).
         reward: "none": 0.0 every step (self-organisation needs no reward); "forward":
             the displacement of the robot's centre along +x during the step, m (the mean

@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from homeokinesis.experiment.manifest import load as load_manifest
-from homeokinesis.experiment.storage import dump_pickle, load_pickle, write_atomic
 from homeokinesis.rl import curves, env_state
+from homeokinesis.storage.files import dump_pickle, load_pickle, write_atomic
+from homeokinesis.storage.manifest import load as load_manifest
 
 CHECKPOINTS = "checkpoints"
 

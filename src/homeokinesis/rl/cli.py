@@ -59,8 +59,8 @@ def build_config(args: argparse.Namespace) -> Any:
 
     from homeokinesis.config import from_mapping, parse_value, replace_path
     from homeokinesis.controllers.registry import rule_config
-    from homeokinesis.experiment.rundir import load_config_file
     from homeokinesis.rl.config import RLConfig
+    from homeokinesis.storage.tomlfile import load_config_file
 
     cfg = from_mapping(RLConfig, load_config_file(Path(args.config)) if args.config else {})
     top = {
@@ -117,8 +117,8 @@ def command(args: argparse.Namespace) -> int:
     try:
         run.train(progress=not args.quiet)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Interrupted)
-        from homeokinesis.experiment.interrupts import Interrupted, signal_name
         from homeokinesis.rl.run import latest_checkpoint
+        from homeokinesis.run.interrupts import Interrupted, signal_name
 
         signum = getattr(exc, "signum", signal.SIGINT)
         ckpt = latest_checkpoint(run.out)

@@ -8,7 +8,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from homeokinesis.experiment.storage import write_atomic
+from homeokinesis.storage.files import write_atomic
 
 #: curves/train.parquet, one row per finished training episode (step: env steps of the
 #: run, all envs, when it ended; test: a test episode run by the policy alone (a test

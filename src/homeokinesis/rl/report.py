@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from homeokinesis.experiment.storage import write_atomic
 from homeokinesis.rl import curves
+from homeokinesis.storage.files import write_atomic
 
 REPORT_NAME = "report.html"
 _CSS = (

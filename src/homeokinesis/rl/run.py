@@ -4,8 +4,8 @@ Layout (docs/rl.md)::
 
     config.toml          the RLConfig (every setting)
     meta.json            versions, git revision, command, start time, env spaces
-    run.lock             the writer's lock (experiment.lock)
-    manifest.json        every file with its size and SHA-256 (experiment.manifest)
+    run.lock             the writer's lock (storage.lock)
+    manifest.json        every file with its size and SHA-256 (storage.manifest)
     curves/train.parquet one row per finished training episode
     curves/eval.parquet  one row per evaluation episode (policy alone, deterministic)
     checkpoints/step-N/  model.zip (SB3), replay_buffer.pkl (SB3), explorer/member-RR.npz
@@ -34,16 +34,16 @@ from typing import Any
 
 import numpy as np
 
-from homeokinesis import __version__
+from homeokinesis._version import __version__
 from homeokinesis.config import from_mapping, to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.experiment.lock import RunLock, command_line
-from homeokinesis.experiment.manifest import Manifest
-from homeokinesis.experiment.manifest import load as load_manifest
-from homeokinesis.experiment.storage import write_atomic
 from homeokinesis.rl import checkpoint, curves, env_state
 from homeokinesis.rl.build import agent_kwargs, attach_explorer, make_vec, sensor_kind
 from homeokinesis.rl.config import RLConfig
+from homeokinesis.storage.files import write_atomic
+from homeokinesis.storage.lock import RunLock, command_line
+from homeokinesis.storage.manifest import Manifest
+from homeokinesis.storage.manifest import load as load_manifest
 
 
 def _versions() -> dict[str, Any]:
@@ -52,7 +52,7 @@ def _versions() -> dict[str, Any]:
     import stable_baselines3
     import torch
 
-    from homeokinesis.experiment.rundir import git_revision
+    from homeokinesis.storage.meta import git_revision
 
     return {
         "homeokinesis": __version__,
@@ -216,8 +216,8 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
     Raises:
         HomeokinesisError: ``out`` is a run already (use resume), or is in use.
     """
-    from homeokinesis.experiment.rundir import to_toml
     from homeokinesis.rl.agents import ALGOS
+    from homeokinesis.storage.tomlfile import to_toml
 
     out = Path(out)
     if out.exists() and any(out.iterdir()):
@@ -279,7 +279,7 @@ def resume(run_dir: Path, *, steps: int | None = None) -> Run:
     try:
         manifest = Manifest(run_dir, load_manifest(run_dir))
         if steps is not None:  # the new total is the run's setting from now on
-            from homeokinesis.experiment.rundir import to_toml
+            from homeokinesis.storage.tomlfile import to_toml
 
             write_atomic(run_dir / "config.toml", to_toml(to_mapping(cfg)))
             manifest.add({run_dir / "config.toml": {}})

@@ -27,7 +27,7 @@ import numpy as np
 
 from homeokinesis.config import param, validate
 from homeokinesis.controllers.registry import rule_config
-from homeokinesis.experiment.config import ControllerConfig
+from homeokinesis.run.config import ControllerConfig
 
 SCHEMES = ("init_explore", "det_switch", "stoch_switch", "dep_only", "none")
 

@@ -1,7 +1,7 @@
 """Any MuJoCo model file (MJCF, ``.xml``) as the body of an agent.
 
 ``homeokinesis run path/to/robot.xml`` puts the model into our world
-(:func:`homeokinesis.robots.world.build_world`) with :meth:`mujoco.MjSpec.attach`, every
+(:func:`homeokinesis.worlds.arena.build_world`) with :meth:`mujoco.MjSpec.attach`, every
 element name prefixed by the agent's prefix (``body0/hip_1``), and wires it to the
 controller by these rules (``homeokinesis list --model FILE`` prints the result):
 
@@ -117,8 +117,8 @@ from homeokinesis.robots.actuators import (
     length_range,
     motor_maps,
 )
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import RobotEntry
+from homeokinesis.worlds.registry import RobotEntry
+from homeokinesis.worlds.robot import Robot
 
 SENSOR_CHOICES = (
     "auto",
@@ -1571,8 +1571,8 @@ def model_scenario(path: str) -> Any:
     Raises:
         ConfigError: the file is missing, not MJCF, has no actuators, ... (ModelConfig).
     """
-    from homeokinesis.experiment.config import Placement, RunConfig, set_setting
-    from homeokinesis.robots.world import WorldConfig
+    from homeokinesis.run.config import Placement, RunConfig, set_setting
+    from homeokinesis.worlds.arena import WorldConfig
 
     model = ModelConfig(path=path)
     info = inspect_model(model)

@@ -40,8 +40,8 @@ import mujoco
 import numpy as np
 
 from homeokinesis.errors import ConfigError, ModelError
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import RobotEntry, Scenario
+from homeokinesis.worlds.registry import RobotEntry, Scenario
+from homeokinesis.worlds.robot import Robot
 
 _AXES = {"pitch": (0.0, 1.0, 0.0), "yaw": (0.0, 0.0, 1.0)}
 _JOINT_AXES_CHOICES = ("alternating", "pitch", "yaw")
@@ -530,7 +530,7 @@ def _snake() -> Any:
     # 0-4 in the issue 3 note (0.01: onset 335-389, one seed's off-diagonals larger
     # before onset than after).
     from homeokinesis.controllers import HomeokineticConfig
-    from homeokinesis.experiment.config import RunConfig
+    from homeokinesis.run.config import RunConfig
 
     return RunConfig(
         scenario="snake",
@@ -543,7 +543,7 @@ def _snake() -> Any:
 
 def _snake_cage() -> Any:
     # two snakes in a walled cage, each with its own controller (paper, Section 4)
-    from homeokinesis.experiment.config import Placement
+    from homeokinesis.run.config import Placement
 
     base = _snake()
     return dataclasses.replace(

@@ -38,9 +38,9 @@ import mujoco
 import numpy as np
 
 from homeokinesis.errors import ConfigError, ModelError
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.registry import RobotEntry, Scenario
-from homeokinesis.robots.world import Obstacle, WorldConfig, build_world
+from homeokinesis.worlds.arena import Obstacle, WorldConfig, build_world
+from homeokinesis.worlds.registry import RobotEntry, Scenario
+from homeokinesis.worlds.robot import Robot
 
 _mj_ray = mujoco.mj_ray  # looked up once: read_sensors runs every control step
 _mj_kinematics = mujoco.mj_kinematics
@@ -817,7 +817,7 @@ def _corner_walls() -> tuple[Obstacle, ...]:
 def _stamper_free() -> Any:
     # Section 3, Figure 2: free space, small random C with det L > 0 (re-drawn otherwise)
     from homeokinesis.controllers import HomeokineticConfig
-    from homeokinesis.experiment.config import Placement, RunConfig
+    from homeokinesis.run.config import Placement, RunConfig
 
     return RunConfig(
         scenario="stamper-free",
@@ -837,7 +837,7 @@ def _stamper_free() -> Any:
 
 def _stamper() -> Any:
     # Section 3, Figure 3: rocking in free space, put into a corner, pulled back
-    from homeokinesis.experiment.config import Event
+    from homeokinesis.run.config import Event
 
     d = CORNER_DISTANCE / math.sqrt(2)
     base = _stamper_free()

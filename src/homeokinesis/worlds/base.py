@@ -9,7 +9,7 @@ objects), so the loop itself does no look-ups.
 
 Implementations: :class:`homeokinesis.worlds.mujoco.MujocoWorld` (our robots and any
 MJCF file, several agents in one MuJoCo world) and
-:class:`homeokinesis.worlds.gym.GymWorld` (a Gymnasium environment).
+:class:`homeokinesis.robots.gym.world.GymWorld` (a Gymnasium environment).
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A MuJoCo world: every agent's robot in one MjSpec, with the world's scenery.
 
 Built-in robots and model files alike attach their bodies to one spec
-(:func:`homeokinesis.robots.world.build_world`); the world steps the compiled model by
+(:func:`homeokinesis.worlds.arena.build_world`); the world steps the compiled model by
 ``substeps`` physics steps per control step, logs each agent's observables, the contacts
 between agents and the full ``qpos`` (videos are rendered from it), plays the scripted
 moves and obstacle events, and checkpoints ``MjData`` exactly.
@@ -20,10 +20,10 @@ import mujoco
 import numpy as np
 
 from homeokinesis.errors import HomeokinesisError
-from homeokinesis.experiment.storage import dump_pickle, load_pickle
-from homeokinesis.robots.base import Robot
-from homeokinesis.robots.world import Obstacle, build_world, model_xml
+from homeokinesis.storage.files import dump_pickle, load_pickle
+from homeokinesis.worlds.arena import Obstacle, build_world, model_xml
 from homeokinesis.worlds.base import AgentIO, World
+from homeokinesis.worlds.robot import Robot
 
 OBSTACLE_EVENTS = ("add_obstacle", "move_obstacle", "remove_obstacle")
 #: The warnings with which MuJoCo resets the state (mj_checkPos, mj_checkVel,
@@ -40,7 +40,7 @@ PHYSICS_FILE = "physics.json"
 
 def make_robot(cfg: Any, index: int) -> Robot:
     """The robot of agent ``index`` of the run config ``cfg``, placed as it says."""
-    from homeokinesis.robots.registry import robot_entry
+    from homeokinesis.worlds.registry import robot_entry
 
     place = cfg.agents[index]
     changes: dict[str, Any] = {}
