@@ -15,7 +15,8 @@ A video is written to a hidden temporary folder beside its target and renamed ov
 only once complete (:func:`write_video`): a render stopped by Ctrl-C, SIGTERM or an
 error leaves whatever was there before, and no temporary file. :func:`video_path`
 never picks an existing video unless asked. Both renderers (ours,
-:mod:`homeokinesis.watch.video`, and Gymnasium's, :mod:`homeokinesis.watch.gym_video`) use this module.
+:mod:`homeokinesis.watch.video`, and Gymnasium's, :mod:`homeokinesis.watch.gym_video`)
+use this module.
 """
 
 from __future__ import annotations
