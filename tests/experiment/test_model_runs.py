@@ -18,6 +18,7 @@ from homeokinesis.robots.model_file import file_sha256
 from homeokinesis.run import rundir
 from homeokinesis.run.config import Event, build_config, scenario
 from homeokinesis.run.runner import Simulation
+from homeokinesis.storage.tomlfile import load_config_file
 from homeokinesis.sweeps.sweep import run_seeds
 from homeokinesis.watch.video import render_video
 
@@ -131,7 +132,7 @@ def test_a_changed_model_file_is_refused_on_resume_and_rerun(tmp_path):
     path.write_text(path.read_text().replace('gear="150.0"', 'gear="100.0"'))
     with pytest.raises(ConfigError, match=r"swimmer\.xml has changed since this run was set up"):
         rundir.resume(out, steps=400)
-    file = rundir.load_config_file(out / "config.toml")
+    file = load_config_file(out / "config.toml")
     with pytest.raises(ConfigError, match="has changed"):
         build_config(str(path), file=file)
     assert main(["resume", str(out), "--steps", "400", "--quiet"]) == 2
