@@ -26,7 +26,6 @@ from homeokinesis.sweeps.sweep import (
     TABLE_NAME,
     THREAD_ENV,
     Progress,
-    _plain_array,
     flat_metrics,
     parse_grid_arg,
     parse_seeds,
@@ -38,6 +37,7 @@ from homeokinesis.sweeps.sweep import (
     sweep_options,
     write_table,
 )
+from homeokinesis.sweeps.table import _plain_array
 
 STEPS = 300
 # gravity the physics cannot take: MuJoCo resets the state in step 0 (a real blow-up),
@@ -357,11 +357,11 @@ def _worker_state() -> dict:
 
 @pytest.mark.parametrize("fork", [True, False], ids=["forked-here", "fork-server"])
 def test_local_workers_are_single_threaded_warm_and_the_environment_is_restored(fork, monkeypatch):
-    from homeokinesis.sweeps import sweep
+    from homeokinesis.sweeps import backends
 
-    monkeypatch.setattr(sweep, "_can_fork", lambda: fork)
+    monkeypatch.setattr(backends, "_can_fork", lambda: fork)
     before = {k: os.environ.get(k) for k in THREAD_ENV}
-    pool = sweep._Pool(2, rules=["homeokinetic"])
+    pool = backends._Pool(2, rules=["homeokinetic"])
     try:
         states = [pool._pool.submit(_worker_state).result() for _ in range(4)]
     finally:
@@ -376,7 +376,7 @@ def test_local_workers_are_single_threaded_warm_and_the_environment_is_restored(
 
 
 def test_workers_are_forked_here_only_while_no_other_thread_runs():
-    from homeokinesis.sweeps.sweep import _can_fork
+    from homeokinesis.sweeps.backends import _can_fork
 
     # other tests may leave threads of their own (Ray's, Rerun's) in this process
     alone = threading.active_count() == 1

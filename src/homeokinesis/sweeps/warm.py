@@ -25,7 +25,7 @@ def warm_up(rules: Iterable[str], *, plots: bool) -> None:
     import homeokinesis.analysis.metrics
     import homeokinesis.analysis.report
     import homeokinesis.run.rundir
-    import homeokinesis.sweeps.sweep  # the workers' own module
+    import homeokinesis.sweeps.job  # the workers' own module
     from homeokinesis.controllers import make_controller
 
     if plots:
