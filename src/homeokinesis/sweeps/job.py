@@ -119,6 +119,7 @@ def run_into(job: Job, run_dir: Path) -> dict[str, Any]:
     from homeokinesis.analysis.metrics import write_metrics
     from homeokinesis.analysis.report import write_report
     from homeokinesis.run import rundir
+    from homeokinesis.storage.tomlfile import to_toml
 
     t0 = time.perf_counter()
     output = io.StringIO()
@@ -150,7 +151,7 @@ def run_into(job: Job, run_dir: Path) -> dict[str, Any]:
                 run_dir.mkdir(parents=True, exist_ok=True)
                 (run_dir / "error.txt").write_text(tb)
                 if not (run_dir / "config.toml").exists():  # it failed while it was built
-                    config = rundir.to_toml(to_mapping(job.cfg))
+                    config = to_toml(to_mapping(job.cfg))
                     (run_dir / "config.toml").write_text(config)
                 with contextlib.suppress(Exception):  # the page of a failed run is a bonus
                     write_report(run_dir)
