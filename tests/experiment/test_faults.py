@@ -27,7 +27,7 @@ import pytest
 from homeokinesis.analysis.logs import has_stream, read_meta, read_stream
 from homeokinesis.cli import main
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.run import rundir, runner
+from homeokinesis.run import checkpoints, rundir, runner
 from homeokinesis.run.config import scenario
 from homeokinesis.run.interrupts import Interrupted
 from homeokinesis.storage import manifest
@@ -177,7 +177,8 @@ def test_resume_of_a_run_that_is_still_going_is_refused_then_continues_after_sig
     try:
         _wait_for(
             lambda: (
-                runner.latest_checkpoint(out) not in (None, out / "checkpoints/step-0000000000")
+                checkpoints.latest_checkpoint(out)
+                not in (None, out / "checkpoints/step-0000000000")
             ),
             p,
         )
@@ -188,7 +189,7 @@ def test_resume_of_a_run_that_is_still_going_is_refused_then_continues_after_sig
     finally:
         p.send_signal(signal.SIGKILL)  # before the default first checkpoint (50 000 steps)
         p.wait()
-    newest = int(runner.latest_checkpoint(out).name[5:])
+    newest = int(checkpoints.latest_checkpoint(out).name[5:])
     assert 0 < newest < 50_000
     sim = rundir.resume(out, steps=newest + 600)
     assert sim.step == newest
@@ -277,7 +278,7 @@ def test_a_flipped_bit_in_the_newest_checkpoint_falls_back_to_an_intact_one(
     tmp_path, reference, capsys
 ):
     part = finished(small(steps=900), tmp_path / "part")
-    ckpt = runner.latest_checkpoint(part)
+    ckpt = checkpoints.latest_checkpoint(part)
     assert ckpt.name == "step-0000000900"
     pkl = ckpt / "mjdata.pkl"
     data = bytearray(pkl.read_bytes())
@@ -576,7 +577,7 @@ def test_sigterm_exits_143_and_a_second_ctrl_c_still_saves(tmp_path):
     assert procs[1].returncode == 130, err_twice
     assert "Traceback" not in err_twice and f"homeokinesis resume {twice}" in err_twice
     last = int(read_stream(twice, "signals", ["step"])["step"][-1])
-    assert runner.latest_checkpoint(twice).name == f"step-{last + 1:010d}"
+    assert checkpoints.latest_checkpoint(twice).name == f"step-{last + 1:010d}"
     no_leftovers(twice)
 
 

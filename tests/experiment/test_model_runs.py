@@ -234,8 +234,8 @@ def test_a_checkpoint_from_before_the_new_settings_still_agrees_with_its_config(
     not differences when the checkpoint predates them and the config has them at the
     value the older runs behaved as; any other missing setting still is one."""
     from homeokinesis.config import from_mapping
+    from homeokinesis.run.checkpoints import config_differences, config_mapping
     from homeokinesis.run.config import RunConfig, upgrade_run_mapping
-    from homeokinesis.run.runner import config_differences, config_mapping
 
     cfg = build_config(gym_model("hopper"))
     old = config_mapping(cfg)

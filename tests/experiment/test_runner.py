@@ -20,8 +20,9 @@ from homeokinesis.analysis.logs import read_stream
 from homeokinesis.config import from_mapping
 from homeokinesis.errors import ConfigError
 from homeokinesis.run import rundir
+from homeokinesis.run.checkpoints import latest_checkpoint
 from homeokinesis.run.config import Event, Placement, RunConfig, scenario
-from homeokinesis.run.runner import Simulation, latest_checkpoint
+from homeokinesis.run.runner import Simulation
 from homeokinesis.storage.files import ZSTD_MAGIC, load_pickle
 from homeokinesis.storage.tomlfile import load_config_file
 from homeokinesis.worlds.arena import Obstacle

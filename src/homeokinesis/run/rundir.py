@@ -23,16 +23,16 @@ import numpy as np
 from homeokinesis._version import __version__
 from homeokinesis.config import to_mapping
 from homeokinesis.errors import ConfigError, HomeokinesisError
-from homeokinesis.run.config import RunConfig, read_config
-from homeokinesis.run.interrupts import Interrupted, signal_name
-from homeokinesis.run.runner import (
-    Simulation,
+from homeokinesis.run.checkpoints import (
     config_differences,
     config_mapping,
     describe_differences,
     latest_checkpoint,
     read_state,
 )
+from homeokinesis.run.config import RunConfig, read_config
+from homeokinesis.run.interrupts import Interrupted, signal_name
+from homeokinesis.run.runner import Simulation
 from homeokinesis.storage import manifest
 from homeokinesis.storage.files import WriteError, remove_quietly, write_atomic
 from homeokinesis.storage.layout import RUN_FILES, is_run_dir
