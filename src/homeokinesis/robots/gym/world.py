@@ -133,7 +133,7 @@ class GymWorld(World):
         flat index into the MjData array, its offset and scale (one array per choice)."""
         import mujoco
 
-        from homeokinesis.robots.model_file import ModelConfig, _sensor_channels
+        from homeokinesis.robots.model_file.wiring import ModelConfig, _sensor_channels
 
         m = self.env.unwrapped.model
         channels = _sensor_channels(
