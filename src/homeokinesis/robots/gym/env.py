@@ -37,7 +37,7 @@ from homeokinesis.config import param, validate
 from homeokinesis.errors import ConfigError
 
 #: ``body.sensors`` choices besides a list of observation indices; the MuJoCo ones are a
-#: model file's (robots/model_file.py), for MuJoCo-based environments only.
+#: model file's (robots/model_file/wiring.py), for MuJoCo-based environments only.
 MUJOCO_SENSORS = ("joint_velocity", "joint_position", "actuator_length", "sensordata")
 SENSOR_CHOICES = ("auto", "observation", *MUJOCO_SENSORS)
 OBS_SCALES = ("bounds", "none")
