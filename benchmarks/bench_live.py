@@ -6,7 +6,7 @@ Two simulations of the same config and seed are stepped side by side in one proc
 the same trajectory, bit for bit, so both see the same contacts. Both log into Parquet
 chunks as a run does (default logging rates); the second also streams to a ``.rrd``
 recording through ``attach_live`` (every sensor, motor and stat per logged row, the
-rules' vectors per params row, heat maps and body poses decimated as live.py says).
+rules' vectors per params row, heat maps and body poses decimated as watch.live says).
 Each repeat times N steps of one, then N steps of the other (alternating which goes
 first; the writer threads of both and the recording's encoder are idle at each start);
 medians over repeats; also the process's CPU time (all threads) per step, which other
