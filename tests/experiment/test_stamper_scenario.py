@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 
+from homeokinesis.analysis.finish import finish
 from homeokinesis.analysis.logs import read_stream
 from homeokinesis.robots.stamper import CORNER
 from homeokinesis.run import rundir
@@ -23,7 +24,7 @@ def test_corner_scenario_moves_the_robot_and_the_sensors_see_the_walls(tmp_path)
     )
     sim = rundir.create(cfg, tmp_path / "st")
     sim.run(cfg.steps)
-    rundir.finish(tmp_path / "st")
+    finish(tmp_path / "st")
     sig = read_stream(tmp_path / "st", "signals")
     xy = np.column_stack((sig["stamper0/trunk_x"], sig["stamper0/trunk_y"]))
     assert np.hypot(*(xy[1100] - CORNER)) < 0.4  # in the corner
