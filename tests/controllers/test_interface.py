@@ -226,3 +226,22 @@ def test_a_threaded_batch_gives_the_same_bits(rule):
     for _ in range(60):
         X = rng.uniform(-1, 1, (8, 3))
         assert np.array_equal(a.step(X), b.step(X))
+
+
+@pytest.mark.parametrize("rule", ALL)
+def test_a_members_copy_is_the_controller_it_started_as(rule, tmp_path):
+    """batch.member(r) holds member r's generator too, so that what it saves is the same
+    file every time (an RL run's checkpoint of its explorer) and equals what the member
+    made alone with its child seed saves."""
+    from homeokinesis import Batched
+
+    batch = Batched(rule, 2, 3, 3, seed=7)
+    child = np.random.SeedSequence(7).spawn(2)[1]
+    alone = make_controller(rule, 3, 3, seed=int(child.generate_state(1, dtype=np.uint64)[0]))
+    saved = []
+    for k, c in enumerate((batch.member(1), batch.member(1), alone)):
+        c.save(tmp_path / f"m{k}.npz")
+        saved.append(np.load(tmp_path / f"m{k}.npz"))
+    for name in saved[0].files:
+        assert np.array_equal(saved[0][name], saved[1][name]), name
+        assert np.array_equal(saved[0][name], saved[2][name]), name

@@ -57,21 +57,18 @@ class Batched:
                 f"threads = {threads} exceeds numba's {nb.config.NUMBA_NUM_THREADS} threads"
             )
         children = np.random.SeedSequence(seed).spawn(batch)
+        self._seeds = [int(c.generate_state(1, dtype=np.uint64)[0]) for c in children]
         members = [
-            make_controller(
-                rule,
-                n_sensors,
-                n_motors,
-                seed=int(c.generate_state(1, dtype=np.uint64)[0]),
-                config=config,
-                **settings,
-            )
-            for c in children
+            make_controller(rule, n_sensors, n_motors, seed=s, config=config, **settings)
+            for s in self._seeds
         ]
         first = members[0]
         if not isinstance(first, KernelController):
             raise ConfigError(f"rule {rule!r} has no compiled state to batch")
         self._template: KernelController = first
+        # each member's seed and generator after its initial draws (a step draws nothing):
+        # a copy of member r carries both, so that what it saves is the same every time
+        self._rng_states = [m._rng.bit_generator.state for m in members]
         self.rule = rule
         self.config = first.config
         self.batch = batch
@@ -156,9 +153,10 @@ class Batched:
         if not 0 <= r < self.batch:
             raise HomeokinesisError(f"member {r} out of range 0-{self.batch - 1}")
         t = self._template
-        c = type(t)._blank(self.n_sensors, self.n_motors, self.config, seed=None)
+        c = type(t)._blank(self.n_sensors, self.n_motors, self.config, seed=self._seeds[r])
         c._buf[:] = self._buf[r]
         c._ist[:] = self._ist[r]
+        c._rng.bit_generator.state = self._rng_states[r]
         return c
 
 
