@@ -14,7 +14,8 @@ report.html are rewritten in place.
 
 ``--full-run`` also times a whole ``homeokinesis run SCENARIO --quiet`` in a subprocess
 (default: snake, its default 200 000 steps), split into the finish (timed inside that
-process around ``analysis.finish.finish``) and the rest (start-up, the loop, checkpoints).
+process around ``analysis.finish.finish``), the loop (around ``Simulation.run``, with its
+checkpoints and log writes) and the rest (start-up).
 
 To compare with an older tree, run this script with ``PYTHONPATH=OLD/src`` and
 ``--save base.json``, then with the current tree and ``--compare base.json``.
@@ -39,14 +40,21 @@ _DRIVER = """
 import sys, time
 from homeokinesis import cli
 from homeokinesis.analysis import finish as finishing
-inner = finishing.finish
+from homeokinesis.run.runner import Simulation
+inner, run = finishing.finish, Simulation.run
 def finish(run_dir):
     t = time.perf_counter()
     try:
         return inner(run_dir)
     finally:
         print(f"FINISH_S {time.perf_counter() - t:.4f}", file=sys.stderr)
-finishing.finish = finish
+def timed_run(self, *args, **kwargs):
+    t = time.perf_counter()
+    try:
+        return run(self, *args, **kwargs)
+    finally:
+        print(f"LOOP_S {time.perf_counter() - t:.4f}", file=sys.stderr)
+finishing.finish, Simulation.run = finish, timed_run
 sys.exit(cli.main(sys.argv[1:]))
 """
 
@@ -134,10 +142,17 @@ def time_full_run(scenario: str, steps: int | None) -> dict:
         wall = time.perf_counter() - start
     if proc.returncode != 0:
         raise SystemExit(f"the run failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
-    finish = next(
-        float(line.split()[1]) for line in proc.stderr.splitlines() if line.startswith("FINISH_S")
-    )
-    return {"scenario": scenario, "steps": steps, "wall": wall, "finish": finish}
+
+    def seconds(key: str) -> float:  # summed: a run with --view calls run() in slices
+        return sum(float(ln.split()[1]) for ln in proc.stderr.splitlines() if ln.startswith(key))
+
+    return {
+        "scenario": scenario,
+        "steps": steps,
+        "wall": wall,
+        "finish": seconds("FINISH_S"),
+        "loop": seconds("LOOP_S"),
+    }
 
 
 def print_table(results: dict, base: dict | None) -> None:
@@ -166,6 +181,12 @@ def print_table(results: dict, base: dict | None) -> None:
                 f"({full['steps'] or 'default'} steps): {full['wall']:.2f} s wall, of which "
                 f"finish {full['finish']:.2f} s, loop and start-up "
                 f"{full['wall'] - full['finish']:.2f} s"
+                + (
+                    f" (the loop {full['loop']:.2f} s: finish/loop "
+                    f"{full['finish'] / full['loop']:.3f})"
+                    if full.get("loop")
+                    else ""
+                )
             )
     if base is not None:
         print(f"base package: {base.get('source')}; load average then {base.get('load')}")

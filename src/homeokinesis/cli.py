@@ -573,7 +573,10 @@ def main(argv: list[str] | None = None) -> int:
     args = None
     try:
         args = build_parser().parse_args(argv)
-        return args.func(args)
+        code = args.func(args)
+        if argv is None and args.func in (_cmd_run, _cmd_resume):  # the process's own command
+            _exit_now(code)
+        return code
     except KeyboardInterrupt as exc:
         message = getattr(exc, "message", "") or (
             "stopped; run the command again to finish its work"
@@ -597,6 +600,27 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     finally:
         interrupts.uninstall(previous)
+
+
+def _exit_now(code: int) -> None:
+    """End the process of a finished ``run`` or ``resume`` now, without the interpreter's
+    teardown: freeing the modules of numba, MuJoCo and Matplotlib took 0.2-0.3 s of a
+    1 000-step run's 2 s (benchmarks/bench_fixed_cost.py). What of the teardown matters is
+    done first: other threads joined, the atexit functions run, stdout and stderr flushed;
+    every file of the run is written, closed and synced by then."""
+    import atexit
+    import threading
+
+    for thread in threading.enumerate():
+        if thread is not threading.main_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed, or a reader gone: nothing left to say
+            pass
+    os._exit(code)
 
 
 def _did_you_mean(message: str, name: str | None) -> str:

@@ -592,3 +592,25 @@ def test_the_newest_checkpoints_and_those_at_checkpoint_every_are_kept(tmp_path)
     assert listed == kept
     state = json.loads((out / "checkpoints" / "step-0000003000" / "state.json").read_text())
     assert state["config"]["seed"] == 0 and state["config"]["steps"] == 3000
+
+
+def test_the_console_scripts_run_ends_without_teardown_and_loses_nothing(tmp_path):
+    """`homeokinesis run` as its own process ends with os._exit once done (cli._exit_now):
+    every file of the run is there, complete, and what it printed reached the pipe (block
+    buffered, not a terminal) before the process ended."""
+    out = tmp_path / "r"
+    args = ["run", "snake", "--steps", "300", "--quiet", "--out", str(out)]
+    proc = subprocess.run(
+        [sys.executable, "-m", "homeokinesis.cli", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert f"report: {out / 'report.html'}" in proc.stderr
+    assert json.loads((out / "metrics.json").read_text())["run"]["last_step"] == 299
+    assert len(list((out / "plots").glob("*.png"))) >= 5
+    assert (out / "report.html").read_text().rstrip().endswith("</html>")
+    assert read_stream(out, "signals")["step"][-1] == 299
+    assert not (out / "run.lock").exists()
