@@ -247,3 +247,14 @@ def test_a_model_file_robot_builds_alone(tmp_path):
     path.write_text(xml)
     robot = ModelFile(ModelConfig(path=str(path)))
     assert robot.info.keyframe is None and robot.info.motors[0].servo is None
+
+
+def test_dep_on_a_body_moved_by_muscles_gets_synboost_3_and_others_keep_5():
+    """DEP's model-file defaults depend on the body: muscles get synboost 3 (measured
+    against chatter, docs/real-robots.md), any other body DEP's own 5; a --set wins."""
+    dep = [("controller.rule", "dep")]
+    assert build_config(shared("myohand"), settings=dep).controller.synboost == 3.0
+    assert build_config(shared("go2"), settings=dep).controller.synboost == 5.0
+    mine = build_config(shared("myohand"), settings=[*dep, ("controller.synboost", "4")])
+    assert mine.controller.synboost == 4.0
+    assert build_config(shared("myohand")).controller.rule == "homeokinetic"

@@ -281,7 +281,7 @@ def scenario(name: str, *, rule: str | None = None) -> RunConfig:
             )
     if rule is not None and rule != cfg.controller.rule:
         cfg = dataclasses.replace(cfg, controller=rule_config(rule))
-        for path, value in robot_entry(cfg.robot).rule_defaults.get(rule, {}).items():
+        for path, value in robot_entry(cfg.robot).defaults_for(rule, cfg.body).items():
             cfg = set_setting(cfg, path, value)
     return cfg
 

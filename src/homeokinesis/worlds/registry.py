@@ -52,7 +52,9 @@ class RobotEntry:
             that is not a scenario name (a model file's path, ``gym:ENV-ID``), else None.
         parse_help: what ``parse`` takes, for messages and ``homeokinesis list``.
         rule_defaults: per learning rule, its settings for that rule as
-            ``{dotted path: value}``, applied when a run switches to that rule.
+            ``{dotted path: value}``, applied when a run switches to that rule; or
+            ``f(body) -> {dotted path: value}`` where they depend on the body's settings
+            (:meth:`defaults_for`).
         check: ``check(cfg)`` raises ConfigError for settings this body cannot run
             (e.g. a scripted move of a body without a free root), at config time.
         metrics: ``"module:function"`` of
@@ -84,7 +86,9 @@ class RobotEntry:
     scenarios: tuple[Scenario, ...] = ()
     parse: Callable[[str], Any] | None = None
     parse_help: str = ""
-    rule_defaults: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    rule_defaults: Mapping[str, Mapping[str, Any] | Callable[[Any], Mapping[str, Any]]] = field(
+        default_factory=dict
+    )
     check: Callable[[Any], None] | None = None
     metrics: str | None = None
     metric_columns: str | None = None
@@ -94,6 +98,12 @@ class RobotEntry:
     video: str | None = "homeokinesis.watch.video:render_video"
     summary: tuple[tuple[str, str], ...] = ()
     multi_agent: bool = True
+
+    def defaults_for(self, rule: str, body: Any) -> Mapping[str, Any]:
+        """The settings this body brings for ``rule`` (``{dotted path: value}``), given the
+        run's body settings ``body``."""
+        own = self.rule_defaults.get(rule, {})
+        return own(body) if callable(own) else own
 
     def resolve(self, what: str) -> Any:
         """The object a ``"module:name"`` attribute of this entry names (None if unset)."""

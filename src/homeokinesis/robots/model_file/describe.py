@@ -24,7 +24,7 @@ def _why(config: ModelConfig, info: ModelInfo, rule: str) -> list[str]:
             "why: sensors 'auto': a position actuator's or a muscle's by position, a torque "
             "motor's (servoed or not) or a thruster's by rate"
         )
-    own = ROBOT.rule_defaults.get(rule, {})
+    own = ROBOT.defaults_for(rule, config)
     if own:
         said = ", ".join(f"{k} = {v!r}" for k, v in own.items())
         out.append(f"why: rule {rule} brings {said} (see robots/model_file/registration.py ROBOT)")

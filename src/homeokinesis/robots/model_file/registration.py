@@ -110,6 +110,32 @@ def _mujoco_world(cfg: Any) -> Any:
     return MujocoWorld(cfg)
 
 
+def _dep_defaults(body: ModelConfig) -> dict[str, Any]:
+    """What DEP brings to a model file's run.
+
+    DEP learns from the sensors' velocities and wants position-like sensors and position
+    targets (Der & Martius 2015), as the snake's DEP does: joint angles and tendon lengths
+    by their ranges, and servos over torque motors. timedist 2 as the snake's, for the same
+    reason: at 1 the shadow hand's motors flipped sign with a jump > 1 at 30.8 % of (step,
+    motor) pairs and saturated 86 %, at 2 0.3 % and 0.2 % (3 000 steps, seed 0).
+
+    A body moved by muscles gets synboost 3 (DEP's C scaled 3 times, not 5): at 5 the
+    myo_sim hand's activations flipped with a jump > 1 at 5.4-5.6 % of (step, muscle)
+    pairs and saturated 12-13 %, at 3 2.1 % and 1.1 %; the elbow 1.4 % -> 0.2 %, the legs
+    2.0 % -> 0.3 %, each still moving (20 000 steps, seeds 0-2, docs/real-robots.md). As
+    a default for every body it cost others (the swimmer stopped): muscles only.
+    """
+    out: dict[str, Any] = {
+        "body.sensors": "position",
+        "body.torque_servo": "on",
+        "controller.timedist": 2.0,
+    }
+    kinds = [m.kind for m in inspect_model(body).motors] if body.path else []
+    if kinds and kinds.count("muscle") * 2 > len(kinds):
+        out["controller.synboost"] = 3.0
+    return out
+
+
 ROBOT = RobotEntry(
     name="model",
     description="any MuJoCo model file (MJCF) as the body (`homeokinesis run FILE.xml`)",
@@ -121,17 +147,7 @@ ROBOT = RobotEntry(
     parse_help="the path of a MuJoCo model file (.xml)",
     check=_check,
     rule_defaults={
-        # DEP learns from the sensors' velocities and wants position-like sensors and
-        # position targets (Der & Martius 2015), as the snake's DEP does: joint angles and
-        # tendon lengths by their ranges, and servos over torque motors. timedist 2 as the
-        # snake's, for the same reason: at 1 the shadow hand's motors flipped sign with a
-        # jump > 1 at 30.8 % of (step, motor) pairs and saturated 86 %, at 2 0.3 % and
-        # 0.2 % (3 000 steps, seed 0)
-        "dep": {
-            "body.sensors": "position",
-            "body.torque_servo": "on",
-            "controller.timedist": 2.0,
-        },
+        "dep": _dep_defaults,
         # Sox with its sensors smoothed over 2 steps: unsmoothed it chattered on the
         # shadow hand (13.7 %) and the go2 (7.9 %), or rolled the go2 onto its back
         # (87 %); smoothed 0 % chatter, and the go2 on its back 24 % (20 000 steps, seed 0)
