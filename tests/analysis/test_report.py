@@ -13,10 +13,12 @@ import base64
 import contextlib
 import fnmatch
 import html
+import importlib
 import inspect
 import io
 import json
 import os
+import pkgutil
 import shutil
 import signal
 import subprocess
@@ -402,7 +404,12 @@ def test_every_metric_the_analysis_writes_has_a_definition(
     for run in (snake_run, multi_run, model_run):
         missing |= set(undefined_metrics(write_metrics(run)))
     missing |= set(undefined_metrics(json.loads((real_run / "metrics.json").read_text())))
-    for module in (metrics, stamper):
+    # the metrics package's parts, each read from its own source
+    parts = [
+        importlib.import_module(f"{metrics.__name__}.{m.name}")
+        for m in pkgutil.iter_modules(metrics.__path__)
+    ]
+    for module in (*parts, stamper):
         names, patterns = _written_keys(module)
         missing |= {n for n in names if not _documented(n)}
         missing |= {p for p in patterns if not fnmatch.filter(DEFINITIONS, p)}

@@ -132,7 +132,7 @@ def make_plots(run_dir: str | Path) -> list[Path]:
         written.append(_figure7(out_dir, p, par["step"], C, A, meta, sensors, motors))
     if snake and track_agents:
         written.append(_figure8(out_dir, p, steps, sig, track_agents))
-    from homeokinesis.analysis.metrics import _entry
+    from homeokinesis.analysis.metrics.run import _entry
 
     entry = _entry(first)
     if entry is not None and entry.plots is not None:
