@@ -272,3 +272,42 @@ def test_the_run_commands_hand_an_rl_run_to_rl(tmp_path, capsys):
     (out / "report.html").unlink()
     assert main(["report", str(out)]) == 0
     assert (out / "report.html").read_text() == page
+
+
+def test_an_extended_run_is_the_longer_run(tmp_path):
+    """A finished 200-step run resumed to 300 steps equals a 300-step run: its replay
+    buffer (200 transitions, as the shorter run allocated it) grows to 300 instead of
+    overwriting its oldest transitions."""
+    whole, short = tmp_path / "whole", tmp_path / "short"
+    a = rl_run.create(_cfg(steps=300), whole)
+    a.train(progress=False)
+    a.close()
+    b = rl_run.create(_cfg(steps=200), short)
+    b.train(progress=False)
+    b.close()
+    b = rl_run.resume(short, steps=300)
+    assert b.model.replay_buffer.buffer_size == 300
+    b.train(progress=False)
+    b.close()
+    assert _tables(whole) == _tables(short)
+    assert _policy(whole, 300) == _policy(short, 300)
+
+
+def test_a_run_that_fails_to_start_leaves_its_out_as_it_was(tmp_path, monkeypatch):
+    """An error while the agent is built leaves no claimed, half-written --out behind:
+    the same command, once corrected, can use it."""
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("no agent today")
+
+    monkeypatch.setattr(rl_run, "attach_explorer", refuse)
+    new, empty = tmp_path / "new", tmp_path / "empty"
+    empty.mkdir()
+    for out in (new, empty):
+        with pytest.raises(RuntimeError, match="no agent today"):
+            rl_run.create(_cfg(steps=100), out)
+    assert not new.exists()
+    assert empty.is_dir() and not any(empty.iterdir())
+    monkeypatch.undo()
+    r = rl_run.create(_cfg(steps=100), new)  # free to use
+    r.close()

@@ -19,8 +19,15 @@ from typing import Any
 
 import numpy as np
 
+from homeokinesis.errors import HomeokinesisError
 from homeokinesis.rl import curves, env_state
-from homeokinesis.storage.files import dump_pickle, load_pickle, write_atomic
+from homeokinesis.storage.files import (
+    WriteError,
+    dump_pickle,
+    fsync_file,
+    load_pickle,
+    write_atomic,
+)
 from homeokinesis.storage.manifest import load as load_manifest
 
 CHECKPOINTS = "checkpoints"
@@ -67,8 +74,18 @@ def write(run: Any) -> Path:
     envs = [env_state.get_state(e) for e in run.vec.envs]
     dump_pickle({"envs": envs, "rng": rng}, tmp / "envs.pkl")
     write_atomic(tmp / "state.json", json.dumps(_state(run), indent=1) + "\n")
-    shutil.rmtree(final, ignore_errors=True)
-    tmp.rename(final)
+    # on the disk before it is renamed and listed, as a run's own checkpoints: SB3 writes
+    # the model and the buffer without syncing, and a crash after the manifest lists
+    # them must not leave them empty
+    try:
+        for f in sorted(tmp.rglob("*")):
+            if f.is_file():
+                fsync_file(f)
+        shutil.rmtree(final, ignore_errors=True)
+        tmp.rename(final)
+    except OSError as exc:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise WriteError(final, exc) from None
     listed = {p: {"checkpoint": step} for p in sorted(final.rglob("*")) if p.is_file()}
     listed.update(run.write_curves())
     run.manifest.add(listed)
@@ -116,6 +133,7 @@ def restore(run: Any, ckpt: Path) -> None:
     run.vec._reset_seeds()
     model.action_space.np_random.bit_generator.state = saved["rng"]["action_space"]
     model.load_replay_buffer(ckpt / "replay_buffer.pkl")
+    _grow_buffer(model.replay_buffer, min(cfg.buffer_size, cfg.steps))
     run.model = model
     attach_explorer(cfg, model)
     if model.explorer is not None:
@@ -134,3 +152,32 @@ def restore(run: Any, ckpt: Path) -> None:
     torch.set_rng_state(saved["rng"]["torch"])
     np.random.set_state(saved["rng"]["numpy"])  # noqa: NPY002 (SB3 samples from it)
     random.setstate(saved["rng"]["random"])
+
+
+def _grow_buffer(buffer: Any, capacity: int) -> None:
+    """Give a replay buffer loaded from a checkpoint the capacity the run has now.
+
+    A run allocates min(buffer_size, steps) transitions; a resume that extends ``steps``
+    loads the buffer at its old size, which would then start overwriting its oldest
+    transitions where the longer run keeps them. Every per-step array grows to the new
+    capacity (zeros beyond, as SB3 allocates them) and the write position carries on,
+    so the buffer holds and samples what that of a run set up with the new total holds
+    at this step.
+    """
+    per_env = max(capacity // buffer.n_envs, 1)
+    old = buffer.buffer_size
+    if per_env <= old:
+        return
+    if buffer.full and buffer.pos != 0:  # wrapped before: no longer in step order
+        raise HomeokinesisError(
+            f"the replay buffer wrapped around at {old} transitions per env; it cannot "
+            "grow to the extended run's capacity (resume without --steps)"
+        )
+    for name, value in list(vars(buffer).items()):
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == old:
+            grown = np.zeros((per_env, *value.shape[1:]), dtype=value.dtype)
+            grown[:old] = value
+            setattr(buffer, name, grown)
+    if buffer.full:  # it had just filled: the extended run goes on writing after it
+        buffer.pos, buffer.full = old, False
+    buffer.buffer_size = per_env

@@ -215,10 +215,9 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
 
     Raises:
         HomeokinesisError: ``out`` is a run already (use resume), or is in use.
+        Whatever stops the set-up (an env that cannot be built, a setting SB3 refuses)
+        leaves ``out`` as it was, released.
     """
-    from homeokinesis.rl.agents import ALGOS
-    from homeokinesis.storage.tomlfile import to_toml
-
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         if not overwrite:
@@ -226,9 +225,32 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
                 f"{out} is not empty; resume it with --resume, or choose another --out"
             )
         shutil.rmtree(out)
+    existed = out.exists()
     out.mkdir(parents=True, exist_ok=True)
     lock = RunLock(out, "rl")
     lock.claim()
+    try:
+        return _set_up(cfg, out, lock)
+    except BaseException:
+        # nothing of a run that never started stays behind: the same command, corrected,
+        # may use the same --out
+        lock.release()
+        if existed:
+            for child in out.iterdir():
+                if child.is_dir():
+                    shutil.rmtree(child)
+                else:
+                    child.unlink()
+        else:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _set_up(cfg: RLConfig, out: Path, lock: RunLock) -> Run:
+    """Write config.toml and meta.json into the claimed ``out``, build the agent."""
+    from homeokinesis.rl.agents import ALGOS
+    from homeokinesis.storage.tomlfile import to_toml
+
     manifest = Manifest(out)
     write_atomic(out / "config.toml", to_toml(to_mapping(cfg)))
     run = Run(cfg, out, lock, manifest)
