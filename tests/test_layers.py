@@ -192,12 +192,52 @@ def test_the_check_sees_an_upward_and_a_circular_import() -> None:
 
 @pytest.mark.parametrize("old", sorted(MOVED))
 def test_old_paths_are_the_new_modules(old: str) -> None:
-    """``import OLD`` gives the new module itself, with a DeprecationWarning."""
+    """``import OLD`` gives the new module (or one that forwards to it and to the few
+    names that moved elsewhere), with a DeprecationWarning pointing at the import."""
     sys.modules.pop(old, None)  # imported before by another test: import it afresh
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         module = importlib.import_module(old)
-    assert module is importlib.import_module(MOVED[old])
-    assert [str(w.message) for w in seen if w.category is DeprecationWarning] == [
+    new = importlib.import_module(MOVED[old])
+    assert module is new or module._new is new
+    for name in getattr(module, "_extras", {}):
+        assert getattr(module, name) is not None, (old, name)
+    said = [w for w in seen if w.category is DeprecationWarning]
+    assert [str(w.message) for w in said] == [
         f"{old} has moved to {MOVED[old]}; the old path goes in 0.3"
     ]
+    assert said[0].filename == __file__  # the importing line, where default filters show it
+
+
+def test_nothing_of_ours_imports_an_old_path() -> None:
+    """Old paths are for users' code: the package's own modules import the new ones."""
+    trees = {m: ast.parse(p.read_text()) for m, p in MODULES.items() if m not in MOVED}
+    used = sorted(
+        f"{m} imports {d}" for m, t in trees.items() for d in _imports(m, t) if d in MOVED
+    )
+    assert not used, "\n".join(used)
+
+
+def test_the_registry_skips_exactly_the_old_paths_among_the_robots() -> None:
+    import homeokinesis.robots as robots
+
+    here = {m.rpartition(".")[2] for m in MOVED if m.startswith("homeokinesis.robots.")}
+    assert set(robots.MOVED) == here
+
+
+def test_an_old_script_runs_as_before(tmp_path) -> None:
+    """What a script of the old layout called still does what it did: the run, then its
+    metrics, plots and report (experiment.rundir.execute had no ``finish`` to give)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        from homeokinesis.experiment.config import scenario
+        from homeokinesis.experiment.rundir import create, execute, finish
+
+    import dataclasses
+
+    cfg = dataclasses.replace(scenario("snake"), steps=200)
+    sim = execute(create(cfg, tmp_path / "r"), 200, progress=False)
+    assert sim.step == 200
+    assert (tmp_path / "r" / "metrics.json").is_file()
+    assert (tmp_path / "r" / "report.html").is_file()
+    assert finish is importlib.import_module("homeokinesis.analysis.finish").finish

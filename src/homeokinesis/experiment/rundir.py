@@ -2,4 +2,12 @@
 
 from homeokinesis._moved import alias
 
-alias(__name__, "homeokinesis.run.rundir")
+alias(
+    __name__,
+    "homeokinesis.run.rundir",
+    extras={
+        "execute": "homeokinesis.experiment:execute",
+        "finish": "homeokinesis.analysis.finish:finish",
+        "load_config_file": "homeokinesis.storage.tomlfile:load_config_file",
+    },
+)

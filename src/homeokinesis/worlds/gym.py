@@ -2,4 +2,10 @@
 
 from homeokinesis._moved import alias
 
-alias(__name__, "homeokinesis.robots.gym.world")
+alias(
+    __name__,
+    "homeokinesis.robots.gym.world",
+    extras={
+        "render_gym_video": "homeokinesis.watch.gym_video:render_gym_video",
+    },
+)
