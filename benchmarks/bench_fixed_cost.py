@@ -43,7 +43,7 @@ RESULTS = ("metrics.json", "report.html")
 FIGURES = ("sensors_motors", "parameters", "figure6", "figure7", "figure8")
 
 #: The run with marks (time.time() when each part ends, printed to stderr as MARK name t),
-#: started as the console script starts it (``cli.main()``, which may end the process).
+#: started as the console script starts it (``cli.console_main()``, which ends the process).
 _MARKED = """
 import sys, time
 def mark(name):
@@ -71,7 +71,7 @@ after(metrics, "write_metrics", ("end of run", "metrics"))
 after(report, "write_report", ("figures", "report"))
 import atexit
 atexit.register(mark, "summary, atexit")  # registered first: runs last
-sys.exit(cli.main())  # argv from sys.argv, as the console script calls it
+sys.exit(cli.console_main())  # argv from sys.argv, as the console script calls it
 """
 
 

@@ -561,8 +561,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the console script.
+def console_main() -> int:
+    """The ``homeokinesis`` command: :func:`main` on ``sys.argv``, and a finished ``run``
+    or ``resume`` ends its process at once (:func:`_exit_now`). Code that calls
+    :func:`main` itself keeps its process and its own clean-up."""
+    return main(fast_exit=True)
+
+
+def main(argv: list[str] | None = None, *, fast_exit: bool = False) -> int:
+    """The command line on ``argv`` (default ``sys.argv[1:]``); ``fast_exit``: as the
+    console script (:func:`console_main`).
 
     Exit status: 0 done; 2 an error (one line on stderr: what was wrong and what to do);
     128 + signal when stopped by one (130 Ctrl-C, 143 SIGTERM), whenever it comes.
@@ -574,7 +582,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         code = args.func(args)
-        if argv is None and args.func in (_cmd_run, _cmd_resume):  # the process's own command
+        if fast_exit and args.func in (_cmd_run, _cmd_resume):
             _exit_now(code)
         return code
     except KeyboardInterrupt as exc:
@@ -620,6 +628,12 @@ def _exit_now(code: int) -> None:
             stream.flush()
         except (OSError, ValueError):  # closed, or a reader gone: nothing left to say
             pass
+    try:  # and C's own buffers: MuJoCo prints its warnings with printf
+        import ctypes
+
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError):
+        pass
     os._exit(code)
 
 
@@ -644,4 +658,4 @@ def _one_line(exc: BaseException) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

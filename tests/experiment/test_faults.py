@@ -614,3 +614,13 @@ def test_the_console_scripts_run_ends_without_teardown_and_loses_nothing(tmp_pat
     assert (out / "report.html").read_text().rstrip().endswith("</html>")
     assert read_stream(out, "signals")["step"][-1] == 299
     assert not (out / "run.lock").exists()
+
+
+def test_main_called_by_code_keeps_its_process(tmp_path):
+    """main() called by a program (not the console script) returns, and the program's
+    own clean-up runs after it."""
+    args = ["run", "snake", "--steps", "50", "--quiet", "--out", str(tmp_path / "r")]
+    script = f"from homeokinesis.cli import main\nprint('after main', main({args!r}))\n"
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "after main 0" in proc.stdout
