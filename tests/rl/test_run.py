@@ -311,3 +311,30 @@ def test_a_run_that_fails_to_start_leaves_its_out_as_it_was(tmp_path, monkeypatc
     monkeypatch.undo()
     r = rl_run.create(_cfg(steps=100), new)  # free to use
     r.close()
+
+
+def test_overwrite_replaces_only_a_run_and_never_a_running_one(tmp_path):
+    """overwrite=True (the benchmark's restart of a run without a checkpoint) refuses a
+    folder that is not a run directory, and one another process is writing."""
+    from homeokinesis.errors import HomeokinesisError
+    from homeokinesis.storage.lock import InUseError, RunLock
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("precious")
+    with pytest.raises(HomeokinesisError, match="not a run directory"):
+        rl_run.create(_cfg(steps=100), mine, overwrite=True)
+    assert (mine / "thesis.tex").read_text() == "precious"
+    run_dir = tmp_path / "run"
+    rl_run.create(_cfg(steps=100), run_dir).close()
+    other = RunLock(run_dir, "rl")
+    other.acquire()
+    try:
+        with pytest.raises(InUseError):
+            rl_run.create(_cfg(steps=100), run_dir, overwrite=True)
+        assert (run_dir / "config.toml").is_file()
+    finally:
+        other.release()
+    r = rl_run.create(_cfg(steps=100), run_dir, overwrite=True)
+    r.close()
+    assert (run_dir / "meta.json").is_file()

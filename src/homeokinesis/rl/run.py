@@ -26,7 +26,6 @@ import dataclasses
 import datetime as _dt
 import json
 import platform
-import shutil
 import sys
 import time
 from pathlib import Path
@@ -40,8 +39,9 @@ from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.rl import checkpoint, curves, env_state
 from homeokinesis.rl.build import agent_kwargs, attach_explorer, make_vec, sensor_kind
 from homeokinesis.rl.config import RLConfig
-from homeokinesis.storage.files import write_atomic
-from homeokinesis.storage.lock import RunLock, command_line
+from homeokinesis.storage.files import remove_quietly, write_atomic
+from homeokinesis.storage.layout import is_run_dir
+from homeokinesis.storage.lock import LOCK_NAME, RunLock, command_line
 from homeokinesis.storage.manifest import Manifest
 from homeokinesis.storage.manifest import load as load_manifest
 
@@ -224,26 +224,33 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
             raise HomeokinesisError(
                 f"{out} is not empty; resume it with --resume, or choose another --out"
             )
-        shutil.rmtree(out)
-    existed = out.exists()
+        if not is_run_dir(out):  # never delete a folder that is not a run of ours
+            raise HomeokinesisError(f"{out} is not a run directory: it is not overwritten")
+    existed, replace = out.exists(), out.exists() and any(out.iterdir())
     out.mkdir(parents=True, exist_ok=True)
     lock = RunLock(out, "rl")
-    lock.claim()
+    if replace:
+        lock.acquire()  # refused while another process writes it (a stale lock is taken)
+    else:
+        lock.claim()
     try:
+        if replace:
+            _remove_all_but_the_lock(out)
         return _set_up(cfg, out, lock)
     except BaseException:
         # nothing of a run that never started stays behind: the same command, corrected,
-        # may use the same --out
+        # may use the same --out (removed while still claimed, then released)
+        _remove_all_but_the_lock(out)
         lock.release()
-        if existed:
-            for child in out.iterdir():
-                if child.is_dir():
-                    shutil.rmtree(child)
-                else:
-                    child.unlink()
-        else:
-            shutil.rmtree(out, ignore_errors=True)
+        if not existed:
+            remove_quietly(out)
         raise
+
+
+def _remove_all_but_the_lock(out: Path) -> None:
+    for path in list(out.iterdir()):
+        if path.name != LOCK_NAME:
+            remove_quietly(path)
 
 
 def _set_up(cfg: RLConfig, out: Path, lock: RunLock) -> Run:
