@@ -258,3 +258,15 @@ def test_dep_on_a_body_moved_by_muscles_gets_synboost_3_and_others_keep_5():
     mine = build_config(shared("myohand"), settings=[*dep, ("controller.synboost", "4")])
     assert mine.controller.synboost == 4.0
     assert build_config(shared("myohand")).controller.rule == "homeokinetic"
+
+
+def test_dep_defaults_follow_the_body_the_settings_end_with():
+    """--set body.path (a sweep over bodies) gets the rule's body-dependent settings of
+    that body, not of the scenario's; one given explicitly stays."""
+    dep = [("controller.rule", "dep")]
+    to_hand = build_config(shared("go2"), settings=[*dep, ("body.path", shared("myohand"))])
+    assert to_hand.controller.synboost == 3.0
+    to_go2 = build_config(shared("myohand"), settings=[*dep, ("body.path", shared("go2"))])
+    assert to_go2.controller.synboost == 5.0
+    mine = [*dep, ("controller.synboost", "4"), ("body.path", shared("go2"))]
+    assert build_config(shared("myohand"), settings=mine).controller.synboost == 4.0

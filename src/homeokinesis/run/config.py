@@ -393,6 +393,7 @@ def build_config(
             + ", ".join(repr(r) for r in RULES)
         )
     cfg = scenario(name, rule=rule)
+    base = cfg
     if file:
         cfg = from_mapping(RunConfig, _merge(to_mapping(cfg), upgrade_mapping(file)))
     for key, value in settings:
@@ -400,6 +401,39 @@ def build_config(
     for key, value in fields.items():
         if value is not None:
             cfg = replace_path(cfg, key, value)
+    if rule is not None and cfg.body != base.body:
+        cfg = _body_rule_defaults(cfg, base, rule, given={k for k, _ in settings} | _keys(file))
+    return cfg
+
+
+def _keys(mapping: Mapping[str, Any] | None, prefix: str = "") -> set[str]:
+    """The dotted keys of a nested mapping's leaves."""
+    out: set[str] = set()
+    for k, v in (mapping or {}).items():
+        if isinstance(v, Mapping):
+            out |= _keys(v, f"{prefix}{k}.")
+        else:
+            out.add(f"{prefix}{k}")
+    return out
+
+
+def _body_rule_defaults(cfg: RunConfig, base: RunConfig, rule: str, given: set[str]) -> RunConfig:
+    """A rule's settings that depend on the body, for the body the settings ended with
+    (``--set body.path=...``, a sweep over bodies), not the scenario's: each that differs
+    between the two bodies and was not given explicitly takes the final body's value,
+    or the rule's own default where the final body brings none."""
+    entry = robot_entry(cfg.robot)
+    if entry.name != robot_entry(base.robot).name:
+        return cfg
+    before, after = entry.defaults_for(rule, base.body), entry.defaults_for(rule, cfg.body)
+    plain = to_mapping(rule_config(rule))
+    for key in dict.fromkeys([*before, *after]):
+        if key in given or before.get(key) == after.get(key):
+            continue
+        if key in after:
+            cfg = set_setting(cfg, key, after[key])
+        elif key.startswith("controller.") and key[len("controller.") :] in plain:
+            cfg = set_setting(cfg, key, plain[key[len("controller.") :]])
     return cfg
 
 
