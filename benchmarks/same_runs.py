@@ -10,8 +10,10 @@ process: the snake under each rule, the stamper, snake-cage, two model files (gy
 ant; Menagerie's go2 where ``../shared/models`` is there), a Gymnasium env
 (``gym:InvertedPendulum-v5``) and a small sweep, a few thousand steps each. ``compare``
 reads every Parquet file under each run's ``timeseries/`` (every chunk of every stream)
-and checks that every column holds the same bits (NaNs in the same places), then that
-metrics.json holds the same values except the timing ones; it prints one line per run
+and checks that every column holds the same bits (NaNs in the same places), that
+metrics.json holds the same values, config.toml, physics_events.jsonl and
+mujoco_warnings.json the same bytes, and a sweep's sweep.parquet the same rows but for
+their wall time; both recordings must hold the same runs; it prints one line per run
 and each difference it finds (the first column of a table that differs), and exits 1 if
 there was any. A refactoring that moves code must leave
 every run the same.
@@ -52,8 +54,8 @@ RUNS: dict[str, list[str]] = {
 }  # fmt: skip
 #: the CLI of the tree on PYTHONPATH, with its exit status
 CLI = "import sys; from homeokinesis.cli import main; sys.exit(main())"
-#: metrics.json keys that measure time, not behaviour
-TIMING = ("seconds", "wall", "rate", "elapsed")
+#: files compared byte for byte besides the Parquet tables (where a run has them)
+TEXTS = ("config.toml", "physics_events.jsonl", "mujoco_warnings.json")
 
 
 def _gym_ant() -> str:
@@ -90,16 +92,42 @@ def _same_column(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.array_equal(a, b))
 
 
-def _numbers(metrics: dict) -> dict:
-    return {
-        k: v for k, v in metrics.items() if not any(t in k for t in TIMING) and k != "finished_at"
-    }
+#: sweep.parquet's one column that measures time, not behaviour
+SWEEP_TIMING = ("wall_time_s",)
+
+
+def _sweep_rows(path: Path) -> list[dict]:
+    rows = pq.read_table(path).to_pylist()
+    return sorted(
+        ({k: v for k, v in r.items() if k not in SWEEP_TIMING} for r in rows),
+        key=lambda r: str(r.get("run")),
+    )
 
 
 def compare(a: Path, b: Path) -> int:
     bad = 0
-    for run_a in sorted(p for p in a.iterdir() if p.is_dir()):
-        run_b = b / run_a.name
+    names_a = sorted(p.name for p in a.iterdir() if p.is_dir())
+    names_b = sorted(p.name for p in b.iterdir() if p.is_dir())
+    if not names_a or names_a != names_b:
+        print(f"different runs: {names_a} against {names_b}")
+        return 1
+    for name in names_a:
+        run_a, run_b = a / name, b / name
+        for rel in sorted({*TEXTS, "sweep.parquet"}):
+            fa, fb = list(run_a.rglob(rel)), list(run_b.rglob(rel))
+            if [f.relative_to(run_a) for f in fa] != [f.relative_to(run_b) for f in fb]:
+                print(f"{name}: different {rel} files")
+                bad += 1
+            else:
+                for x, y in zip(fa, fb):
+                    same = (
+                        _sweep_rows(x) == _sweep_rows(y)
+                        if rel == "sweep.parquet"
+                        else x.read_bytes() == y.read_bytes()
+                    )
+                    if not same:
+                        print(f"{name}: {x.relative_to(run_a)} differs")
+                        bad += 1
         ta, tb = _tables(run_a), _tables(run_b)
         if not ta or set(ta) != set(tb):
             print(f"{run_a.name}: different files ({len(ta)} against {len(tb)})")
@@ -127,8 +155,8 @@ def compare(a: Path, b: Path) -> int:
         for m in sorted(run_a.rglob("metrics.json")):
             rel = m.relative_to(run_a)
             ma, mb = json.loads(m.read_text()), json.loads((run_b / rel).read_text())
-            if _numbers(ma) != _numbers(mb):
-                diff = sorted(k for k in _numbers(ma) if _numbers(ma)[k] != _numbers(mb).get(k))
+            if ma != mb:
+                diff = sorted(k for k in {*ma, *mb} if ma.get(k) != mb.get(k))
                 print(f"{run_a.name}: {rel} differs in {', '.join(diff[:6])}")
                 bad += 1
         print(f"{run_a.name}: {len(ta)} tables, {cells} values compared")
