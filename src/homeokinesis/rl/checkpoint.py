@@ -24,6 +24,7 @@ from homeokinesis.rl import curves, env_state
 from homeokinesis.storage.files import (
     WriteError,
     dump_pickle,
+    fsync_dir,
     fsync_file,
     load_pickle,
     write_atomic,
@@ -83,6 +84,7 @@ def write(run: Any) -> Path:
                 fsync_file(f)
         shutil.rmtree(final, ignore_errors=True)
         tmp.rename(final)
+        fsync_dir(final.parent)  # the rename on disk before the old checkpoints go
     except OSError as exc:
         shutil.rmtree(tmp, ignore_errors=True)
         raise WriteError(final, exc) from None
@@ -133,7 +135,7 @@ def restore(run: Any, ckpt: Path) -> None:
     run.vec._reset_seeds()
     model.action_space.np_random.bit_generator.state = saved["rng"]["action_space"]
     model.load_replay_buffer(ckpt / "replay_buffer.pkl")
-    _grow_buffer(model.replay_buffer, min(cfg.buffer_size, cfg.steps))
+    _grow_buffer(model.replay_buffer, min(cfg.buffer_size, cfg.steps), model.num_timesteps)
     run.model = model
     attach_explorer(cfg, model)
     if model.explorer is not None:
@@ -154,7 +156,7 @@ def restore(run: Any, ckpt: Path) -> None:
     random.setstate(saved["rng"]["random"])
 
 
-def _grow_buffer(buffer: Any, capacity: int) -> None:
+def _grow_buffer(buffer: Any, capacity: int, steps_done: int) -> None:
     """Give a replay buffer loaded from a checkpoint the capacity the run has now.
 
     A run allocates min(buffer_size, steps) transitions; a resume that extends ``steps``
@@ -162,13 +164,25 @@ def _grow_buffer(buffer: Any, capacity: int) -> None:
     transitions where the longer run keeps them. Every per-step array grows to the new
     capacity (zeros beyond, as SB3 allocates them) and the write position carries on,
     so the buffer holds and samples what that of a run set up with the new total holds
-    at this step.
+    at this step. Only SB3's plain ``ReplayBuffer`` of arrays is grown.
+
+    Raises:
+        HomeokinesisError: the buffer wrapped around already (its oldest transitions
+            are gone, as they are not in the longer run), or is of another kind.
     """
+    from stable_baselines3.common.buffers import ReplayBuffer
+
     per_env = max(capacity // buffer.n_envs, 1)
     old = buffer.buffer_size
     if per_env <= old:
         return
-    if buffer.full and buffer.pos != 0:  # wrapped before: no longer in step order
+    if type(buffer) is not ReplayBuffer or buffer.optimize_memory_usage:
+        raise HomeokinesisError(
+            f"a {type(buffer).__name__} cannot grow to the extended run's capacity "
+            "(resume without --steps)"
+        )
+    written = steps_done // buffer.n_envs  # rows written so far
+    if written > old or (buffer.full and written != old):
         raise HomeokinesisError(
             f"the replay buffer wrapped around at {old} transitions per env; it cannot "
             "grow to the extended run's capacity (resume without --steps)"

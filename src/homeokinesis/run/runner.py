@@ -41,6 +41,7 @@ from homeokinesis.storage.chunks import ChunkWriter
 from homeokinesis.storage.files import (
     WriteError,
     format_bytes,
+    fsync_dir,
     fsync_file,
     is_disk_full,
     remove_quietly,
@@ -702,6 +703,7 @@ class Simulation:
             if final.exists():
                 shutil.rmtree(final)
             os.replace(tmp, final)
+            fsync_dir(final.parent)  # the rename on disk before older checkpoints go
         except OSError as exc:
             remove_quietly(tmp)
             raise WriteError(final, exc) from None

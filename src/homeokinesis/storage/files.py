@@ -87,6 +87,15 @@ def fsync_file(path: Path) -> None:
         os.close(fd)
 
 
+def fsync_dir(path: Path) -> None:
+    """Flush a folder's entries to the disk: a rename into it survives a power loss."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
 def write_atomic(path: Path, data: bytes | str, *, fsync: bool = True) -> None:
     """Write ``data`` to ``path`` atomically (temporary file, fsync, rename).
 
