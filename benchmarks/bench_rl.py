@@ -17,7 +17,9 @@ command again. ``--table-only`` only reads what is there.
 
 Writes ``ROOT/table.md`` and ``ROOT/table.json`` (per task and arm: seeds done, final
 evaluation return mean ± sd over seeds and its 95 % confidence interval (Student's t),
-the explorer's share of the training wall time) and ``ROOT/curves.png`` (evaluation
+the same of each run's mean evaluation return from step CURVE_FROM on (the curve's level
+over training, less noisy than its last point), the explorer's share of the training
+wall time) and ``ROOT/curves.png`` (evaluation
 return against env steps, mean ± sd over seeds), and prints the table.
 
 The explorer's share of wall time is measured inside each run: the time spent in the
@@ -97,18 +99,40 @@ def train_all(root: Path, args: argparse.Namespace) -> None:
                     run.close()
 
 
-def _final(d: Path) -> tuple[float, float | None, float | None] | None:
-    """(final evaluation mean return, explorer share, exploration share) of a finished
-    run, else None."""
+#: The curve's mean is taken over the evaluations from this step on (after the
+#: warm-up and the first learning steps, where both arms still act as at the start)
+CURVE_FROM = 15_000
+
+
+def _final(d: Path) -> tuple[float, float | None, float | None, float] | None:
+    """(final evaluation mean return, explorer share, exploration share, mean evaluation
+    return from CURVE_FROM on) of a finished run, else None."""
+    from homeokinesis.rl import curves
+    from homeokinesis.rl.report import eval_summary
+
     p = d / "summary.json"
     if not p.is_file():
         return None
     s = json.loads(p.read_text())
+    steps, means = (
+        np.asarray(v) for v in eval_summary(curves.read(d / "curves" / "eval.parquet"))[:2]
+    )
     return (
         s["final_eval_mean"],
         s["explorer_share_of_train_time"],
         s.get("exploration_share_of_train_time"),
+        float(means[steps >= CURVE_FROM].mean()),
     )
+
+
+def _mean_sd_ci(values: np.ndarray) -> tuple[float, float, list[float]]:
+    """Mean, sd (ddof 1) and the 95 % confidence interval of the mean (Student's t)."""
+    n = len(values)
+    sd = float(np.std(values, ddof=1)) if n > 1 else float("nan")
+    t = T975[n - 2] if 1 < n <= 31 else 1.96
+    half = t * sd / math.sqrt(n) if n > 1 else float("nan")
+    mean = float(values.mean())
+    return mean, sd, [mean - half, mean + half]
 
 
 def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -127,14 +151,18 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
             n = len(finals)
             row: dict[str, Any] = {"task": task, "arm": arm, "seeds": n, "steps": args.steps}
             if n:
-                sd = float(np.std(finals, ddof=1)) if n > 1 else float("nan")
-                t = T975[n - 2] if 1 < n <= 31 else 1.96
-                half = t * sd / math.sqrt(n) if n > 1 else float("nan")
+                mean, sd, ci = _mean_sd_ci(finals)
+                curve = np.array([g[3] for g in got])
+                cmean, csd, cci = _mean_sd_ci(curve)
                 row |= {
-                    "final_mean": float(finals.mean()),
+                    "final_mean": mean,
                     "final_sd": sd,
-                    "ci95": [float(finals.mean() - half), float(finals.mean() + half)],
+                    "ci95": ci,
                     "finals": finals.tolist(),
+                    "curve_mean": cmean,
+                    "curve_sd": csd,
+                    "curve_ci95": cci,
+                    "curves": curve.tolist(),
                     "explorer_share": float(np.mean(shares)) if shares else None,
                     "exploration_share": float(np.mean(overheads)) if overheads else None,
                 }
@@ -145,21 +173,24 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
 def markdown(rows: list[dict[str, Any]]) -> str:
     out = [
         "| task | exploration | seeds | steps | final eval return (mean ± sd) | 95 % CI | "
+        f"eval return from step {CURVE_FROM} on (mean ± sd) | 95 % CI | "
         "explorer's share of train time | all exploration work's share |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         if not r["seeds"]:
-            out.append(f"| {r['task']} | {r['arm']} | 0 | {r['steps']} | - | - | - | - |")
+            out.append(f"| {r['task']} | {r['arm']} | 0 | {r['steps']} |" + " - |" * 6)
             continue
         share, work = (
             "-" if r[k] is None else f"{100 * r[k]:.2f} %"
             for k in ("explorer_share", "exploration_share")
         )
         lo, hi = r["ci95"]
+        clo, chi = r["curve_ci95"]
         out.append(
             f"| {r['task']} | {r['arm']} | {r['seeds']} | {r['steps']} | "
-            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | {share} | "
+            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | "
+            f"{r['curve_mean']:.1f} ± {r['curve_sd']:.1f} | [{clo:.1f}, {chi:.1f}] | {share} | "
             f"{work} |"
         )
     return "\n".join(out) + "\n"
