@@ -104,9 +104,10 @@ def train_all(root: Path, args: argparse.Namespace) -> None:
 CURVE_FROM = 15_000
 
 
-def _final(d: Path) -> tuple[float, float | None, float | None, float] | None:
+def _final(d: Path) -> tuple[float, float | None, float | None, float | None] | None:
     """(final evaluation mean return, explorer share, exploration share, mean evaluation
-    return from CURVE_FROM on) of a finished run, else None."""
+    return from CURVE_FROM on, None for a run shorter than that) of a finished run, else
+    None."""
     from homeokinesis.rl import curves
     from homeokinesis.rl.report import eval_summary
 
@@ -121,7 +122,7 @@ def _final(d: Path) -> tuple[float, float | None, float | None, float] | None:
         s["final_eval_mean"],
         s["explorer_share_of_train_time"],
         s.get("exploration_share_of_train_time"),
-        float(means[steps >= CURVE_FROM].mean()),
+        float(means[steps >= CURVE_FROM].mean()) if (steps >= CURVE_FROM).any() else None,
     )
 
 
@@ -152,8 +153,10 @@ def table(root: Path, args: argparse.Namespace) -> list[dict[str, Any]]:
             row: dict[str, Any] = {"task": task, "arm": arm, "seeds": n, "steps": args.steps}
             if n:
                 mean, sd, ci = _mean_sd_ci(finals)
-                curve = np.array([g[3] for g in got])
-                cmean, csd, cci = _mean_sd_ci(curve)
+                curve = np.array([g[3] for g in got if g[3] is not None])
+                cmean, csd, cci = (
+                    _mean_sd_ci(curve) if len(curve) == n else (None, None, [None, None])
+                )
                 row |= {
                     "final_mean": mean,
                     "final_sd": sd,
@@ -187,11 +190,15 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         )
         lo, hi = r["ci95"]
         clo, chi = r["curve_ci95"]
+        level = (
+            "- | -"
+            if r["curve_mean"] is None
+            else f"{r['curve_mean']:.1f} ± {r['curve_sd']:.1f} | [{clo:.1f}, {chi:.1f}]"
+        )
         out.append(
             f"| {r['task']} | {r['arm']} | {r['seeds']} | {r['steps']} | "
-            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | "
-            f"{r['curve_mean']:.1f} ± {r['curve_sd']:.1f} | [{clo:.1f}, {chi:.1f}] | {share} | "
-            f"{work} |"
+            f"{r['final_mean']:.1f} ± {r['final_sd']:.1f} | [{lo:.1f}, {hi:.1f}] | {level} | "
+            f"{share} | {work} |"
         )
     return "\n".join(out) + "\n"
 
