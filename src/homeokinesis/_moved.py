@@ -41,7 +41,7 @@ class _Forward(types.ModuleType):
         return sorted({*dir(self._new), *self._extras})
 
 
-def _caller_level() -> int:
+def _caller_level(old: str) -> int:
     """The stacklevel of the line that imported the old module: past this module, the
     old module itself and the import machinery (``importlib.import_module`` too; the
     bootstrap's frames are skipped by ``warnings`` itself, so they are not counted)."""
@@ -51,8 +51,7 @@ def _caller_level() -> int:
         if "importlib" in name and "_bootstrap" in name:
             frame = frame.f_back
             continue
-        ours = frame.f_globals.get("__name__") == __name__ or frame.f_globals.get("_MOVED_ALIAS")
-        if ours or "importlib" in name:
+        if frame.f_globals.get("__name__") in (__name__, old) or "importlib" in name:
             frame, level = frame.f_back, level + 1
             continue
         break
@@ -63,10 +62,9 @@ def alias(old: str, new: str, *, extras: Mapping[str, str] | None = None) -> Non
     """Make module ``old`` the module ``new`` (with ``extras`` looked up where they are
     now) and warn the code that imported it."""
     module = importlib.import_module(new)
-    sys.modules[old].__dict__["_MOVED_ALIAS"] = True  # its frame is skipped in the warning
     warnings.warn(
         f"{old} has moved to {new}; the old path goes in {REMOVED_IN}",
         DeprecationWarning,
-        stacklevel=_caller_level(),
+        stacklevel=_caller_level(old),
     )
     sys.modules[old] = _Forward(old, module, extras) if extras else module

@@ -39,9 +39,9 @@ from homeokinesis.errors import ConfigError, HomeokinesisError
 from homeokinesis.rl import checkpoint, curves, env_state
 from homeokinesis.rl.build import agent_kwargs, attach_explorer, make_vec, sensor_kind
 from homeokinesis.rl.config import RLConfig
-from homeokinesis.storage.files import remove_quietly, write_atomic
-from homeokinesis.storage.layout import is_run_dir
-from homeokinesis.storage.lock import LOCK_NAME, RunLock, command_line
+from homeokinesis.storage.files import write_atomic
+from homeokinesis.storage.layout import clear_but_lock, is_run_dir, undo_claim
+from homeokinesis.storage.lock import RunLock, command_line
 from homeokinesis.storage.manifest import Manifest
 from homeokinesis.storage.manifest import load as load_manifest
 
@@ -219,14 +219,15 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
         leaves ``out`` as it was, released.
     """
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
+    existed = out.exists()
+    replace = existed and any(out.iterdir())
+    if replace:
         if not overwrite:
             raise HomeokinesisError(
                 f"{out} is not empty; resume it with --resume, or choose another --out"
             )
         if not is_run_dir(out):  # never delete a folder that is not a run of ours
             raise HomeokinesisError(f"{out} is not a run directory: it is not overwritten")
-    existed, replace = out.exists(), out.exists() and any(out.iterdir())
     out.mkdir(parents=True, exist_ok=True)
     lock = RunLock(out, "rl")
     if replace:
@@ -235,22 +236,13 @@ def create(cfg: RLConfig, out: Path, *, overwrite: bool = False) -> Run:
         lock.claim()
     try:
         if replace:
-            _remove_all_but_the_lock(out)
+            clear_but_lock(out)
         return _set_up(cfg, out, lock)
     except BaseException:
         # nothing of a run that never started stays behind: the same command, corrected,
-        # may use the same --out (removed while still claimed, then released)
-        _remove_all_but_the_lock(out)
-        lock.release()
-        if not existed:
-            remove_quietly(out)
+        # may use the same --out
+        undo_claim(out, lock, created=not existed)
         raise
-
-
-def _remove_all_but_the_lock(out: Path) -> None:
-    for path in list(out.iterdir()):
-        if path.name != LOCK_NAME:
-            remove_quietly(path)
 
 
 def _set_up(cfg: RLConfig, out: Path, lock: RunLock) -> Run:

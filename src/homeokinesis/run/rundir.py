@@ -35,8 +35,8 @@ from homeokinesis.run.interrupts import Interrupted, signal_name
 from homeokinesis.run.runner import Simulation
 from homeokinesis.storage import manifest
 from homeokinesis.storage.files import WriteError, remove_quietly, write_atomic
-from homeokinesis.storage.layout import RUN_FILES, is_run_dir
-from homeokinesis.storage.lock import LOCK_NAME, RunLock, command_line
+from homeokinesis.storage.layout import RUN_FILES, clear_but_lock, is_run_dir, undo_claim
+from homeokinesis.storage.lock import RunLock, command_line
 from homeokinesis.storage.meta import git_revision
 from homeokinesis.storage.tomlfile import to_toml
 from homeokinesis.worlds.base import sensor_names
@@ -113,7 +113,7 @@ def create(cfg: RunConfig, out: Path, *, overwrite: bool = False) -> Simulation:
         sim.manifest.add({path: {} for path in listed})
         sim.checkpoint()  # step 0: whatever happens next, the run can be continued
     except BaseException as exc:
-        _undo_claim(out, lock, created=created)
+        undo_claim(out, lock, created=created)
         if isinstance(exc, KeyboardInterrupt):
             signum = getattr(exc, "signum", signal.SIGINT)
             raise Interrupted(
@@ -175,9 +175,7 @@ def _claim(out: Path, *, overwrite: bool) -> tuple[RunLock, bool]:
             f"{out} already holds a run{missing}; choose another --out, or continue it with "
             f"`homeokinesis resume {out}`"
         )
-    for name in content:  # a start that was killed before its first checkpoint, or overwrite
-        if name != LOCK_NAME:
-            remove_quietly(out / name)
+    clear_but_lock(out)  # a start that was killed before its first checkpoint, or overwrite
     return lock, False
 
 
@@ -195,16 +193,6 @@ def _unwritable(out: Path, exc: OSError) -> HomeokinesisError:
         f"cannot make the run directory {out}: {above} is not writable ({reason}); "
         "choose another --out"
     )
-
-
-def _undo_claim(out: Path, lock: RunLock, *, created: bool) -> None:
-    """Remove everything a failed start wrote (it held the claim: all of it is its own)."""
-    if created:
-        remove_quietly(out)
-    else:
-        for path in out.iterdir() if out.is_dir() else ():
-            remove_quietly(path)
-    lock.release()
 
 
 def execute(
