@@ -11,12 +11,11 @@ from __future__ import annotations
 from typing import Any
 
 
-def execute(sim: Any, until: int, *, progress: bool = True, finish: Any = "analysis") -> Any:
+def execute(sim: Any, until: int, *, progress: bool = True) -> Any:
     """``homeokinesis.experiment.rundir.execute`` as it was: the run, then its metrics,
     plots and report (:func:`homeokinesis.analysis.finish.finish`); the new
     :func:`homeokinesis.run.rundir.execute` is given what to do at the end."""
-    from homeokinesis.analysis.finish import finish as analysis_finish
+    from homeokinesis.analysis.finish import finish
     from homeokinesis.run import rundir
 
-    end = analysis_finish if finish == "analysis" else finish
-    return rundir.execute(sim, until, finish=end, progress=progress)
+    return rundir.execute(sim, until, finish=finish, progress=progress)
