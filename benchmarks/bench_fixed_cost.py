@@ -206,7 +206,7 @@ def _short_run(src: Path, out: Path, steps: int, key: tuple[str, str] | None = N
 
 def _check(out: Path) -> None:
     missing = [n for n in RESULTS if not (out / n).is_file()]
-    missing += [f"plots/{f}.png" for f in FIGURES if not (out / "plots" / f"{f}.png").is_file()]
+    missing += [f"plots/{f}.svg" for f in FIGURES if not (out / "plots" / f"{f}.svg").is_file()]
     if missing:
         raise SystemExit(f"{out} lacks {', '.join(missing)} when its run has exited")
 

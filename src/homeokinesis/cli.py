@@ -195,8 +195,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
     _run_dir_arg(args.dir, "plot")
     write_metrics(Path(args.dir))
-    for p in make_plots(Path(args.dir)):
-        print(p)
+    for fmt in dict.fromkeys(["svg", *args.format]):  # the report shows the SVGs
+        for p in make_plots(Path(args.dir), fmt):
+            print(p)
     print(write_report(Path(args.dir)))
     return 0
 
@@ -472,6 +473,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="(re)compute metrics.json, the plots and the report of a run")
     pl.add_argument("dir")
+    pl.add_argument(
+        "--format",
+        action="append",
+        default=[],
+        choices=("svg", "png", "pdf"),
+        help="also write the figures in this format, through Matplotlib (repeatable; "
+        "the SVGs, which runs and the report use, are always written)",
+    )
     pl.set_defaults(func=_cmd_plot)
 
     st = sub.add_parser(

@@ -7,6 +7,7 @@ lines covers a few percent with many colours.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -21,9 +22,15 @@ MIN_COLOURED = 0.001
 MAX_ONE_COLOUR = 0.10
 
 
-def content_problem(path: Path) -> str | None:
-    """Why the PNG at ``path`` shows no readable content, or None if it does."""
-    rgb = np.asarray(Image.open(path).convert("RGB")).astype(np.int16)
+def content_problem(path: Path | bytes, name: str = "") -> str | None:
+    """Why the PNG at ``path`` (or PNG bytes called ``name``) shows no readable content,
+    or None if it does."""
+    if isinstance(path, bytes):
+        image = Image.open(io.BytesIO(path))
+        path = Path(name or "image")
+    else:
+        image = Image.open(path)
+    rgb = np.asarray(image.convert("RGB")).astype(np.int16)
     coloured = rgb.max(axis=-1) - rgb.min(axis=-1) > 60
     share = coloured.mean()
     if share < MIN_COLOURED:

@@ -1,9 +1,11 @@
-"""make_plots writes the paper's figures as non-empty PNGs, and skips what it cannot draw."""
+"""make_plots writes the paper's figures as SVG (or PNG and PDF on demand), and skips what
+it cannot draw."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 import pytest
@@ -13,32 +15,36 @@ from tests.analysis.conftest import agent_meta, run_meta, write_run
 from tests.analysis.figures import content_problem
 
 PNG = b"\x89PNG\r\n\x1a\n"
+FIVE = ["figure6", "figure7", "figure8", "parameters", "sensors_motors"]
 
 
-def _check(paths, run_dir, names):
-    assert sorted(p.name for p in paths) == sorted(names)
+def _check(paths, run_dir, names, fmt="svg"):
+    assert sorted(p.name for p in paths) == sorted(f"{n}.{fmt}" for n in names)
     for p in paths:
         assert p.parent == run_dir / "plots"
         data = p.read_bytes()
-        assert data.startswith(PNG) and len(data) > 10_000
+        if fmt == "svg":  # well-formed, sized, with drawn paths
+            root = ElementTree.fromstring(data)
+            assert root.tag == "{http://www.w3.org/2000/svg}svg"
+            assert int(root.get("width")) > 300 and int(root.get("height")) > 200
+            paths_drawn = root.iter("{http://www.w3.org/2000/svg}path")
+            assert sum(len(e.get("d", "")) > 100 for e in paths_drawn) >= 1
+        else:
+            assert data.startswith(PNG) and len(data) > 10_000
 
 
 def test_snake_run_gets_all_figures(snake_run):
-    paths = make_plots(snake_run)
-    _check(
-        paths,
-        snake_run,
-        ["figure6.png", "figure7.png", "figure8.png", "parameters.png", "sensors_motors.png"],
-    )
+    _check(make_plots(snake_run), snake_run, FIVE)
+    # on demand, the same figures through Matplotlib
+    _check(make_plots(snake_run, "png"), snake_run, FIVE, "png")
+    pdf = make_plots(snake_run, "pdf")
+    assert all(p.read_bytes().startswith(b"%PDF") for p in pdf) and len(pdf) == 5
+    with pytest.raises(ValueError, match="choose one of svg, png, pdf"):
+        make_plots(snake_run, "jpg")
 
 
 def test_several_agents_and_an_unknown_first_robot(multi_run):
-    paths = make_plots(multi_run)
-    _check(
-        paths,
-        multi_run,
-        ["figure6.png", "figure7.png", "figure8.png", "parameters.png", "sensors_motors.png"],
-    )
+    _check(make_plots(multi_run), multi_run, FIVE)
     # an unknown robot first, without params: only what its data allow
     meta_path = multi_run / "meta.json"
     meta = json.loads(meta_path.read_text())
@@ -49,7 +55,7 @@ def test_several_agents_and_an_unknown_first_robot(multi_run):
     for f in (multi_run / "plots").iterdir():
         f.unlink()
     paths = make_plots(multi_run)
-    _check(paths, multi_run, ["sensors_motors.png"])
+    _check(paths, multi_run, ["sensors_motors"])
 
 
 def test_envelope_keeps_the_range_of_a_flipping_signal():
@@ -67,20 +73,46 @@ def test_envelope_keeps_the_range_of_a_flipping_signal():
 
 
 def test_a_long_series_is_drawn_as_its_band_with_a_line_in_the_legend():
-    import numpy as np
-    from matplotlib.lines import Line2D
+    from homeokinesis.analysis.figure import Band, Entry, Figure, Line
+    from homeokinesis.analysis.plots import ENVELOPE_POINTS, _series
 
-    from homeokinesis.analysis.plots import ENVELOPE_POINTS, _new, _series
-
-    fig = _new(1, 1, (4, 3))
-    (ax,) = fig.axes
+    (ax,) = Figure(4, 3).grid(1, 1)
     t = np.arange(10 * ENVELOPE_POINTS)
-    handle = _series(ax, t, np.where(t % 2 == 0, 1.0, -1.0), "C3", label="y₀")
-    assert isinstance(handle, Line2D) and handle.get_label() == "y₀" and not ax.lines
-    [band] = ax.collections
-    assert band.get_datalim(ax.transData).intervaly.tolist() == [-1.0, 1.0]
-    short = _series(ax, t[:10], np.zeros(10), "C0", label="x₀")
-    assert list(ax.lines) == [short]
+    _series(ax, t, np.where(t % 2 == 0, 1.0, -1.0), "#d62728", label="y₀")
+    [band] = ax.items
+    assert isinstance(band, Band) and (band.lo.min(), band.hi.max()) == (-1.0, 1.0)
+    assert ax.legend == [Entry("y₀", "#d62728")]
+    _series(ax, t[:10], np.zeros(10), "#1f77b4", label="x₀")
+    assert isinstance(ax.items[-1], Line) and len(ax.items[-1].x) == 10
+
+
+def test_svg_keeps_a_flipping_signal_as_its_range_and_breaks_lines_at_nan():
+    from homeokinesis.analysis.figure import Figure
+    from homeokinesis.analysis.figure.svg import _runs, _thin, to_svg
+
+    t = np.arange(100_000.0)
+    v = np.where(t % 2 == 0, 1.0, -1.0)
+    xs, ys = _thin(t / 100.0, v)  # 1000 pixel columns of 100 points each
+    assert len(xs) == 2000 and set(ys.tolist()) == {-1.0, 1.0}
+    runs = _runs(np.arange(5.0), np.array([0.0, 1.0, np.nan, 2.0, 3.0]))
+    assert [r[1].tolist() for r in runs] == [[0.0, 1.0], [2.0, 3.0]]
+    fig = Figure(4, 3)
+    (ax,) = fig.grid(1, 1)
+    ax.line(t, v, "#000000")
+    root = ElementTree.fromstring(to_svg(fig))
+    [d] = [e.get("d") for e in root.iter("{http://www.w3.org/2000/svg}path") if "l" in e.get("d")]
+    assert d.count("M") == 1 and len(d.split()) < 4 * 400  # about 2 points a pixel column
+
+
+def test_nice_ticks_are_round_and_inside():
+    from homeokinesis.analysis.figure import nice_ticks
+
+    assert nice_ticks(0, 20_000, 5) == [(float(v), str(v)) for v in range(0, 20_001, 5000)]
+    assert [s for _, s in nice_ticks(-1.05, 1.05, 4)] == ["-1.0", "-0.5", "0.0", "0.5", "1.0"]
+    assert [s for _, s in nice_ticks(0, 1, 4)] == ["0.00", "0.25", "0.50", "0.75", "1.00"]
+    assert nice_ticks(1, 1, 4) == [] and nice_ticks(0, float("nan"), 4) == []
+    big = nice_ticks(0, 3e12, 3)
+    assert [s for _, s in big] == ["0", "1e+12", "2e+12", "3e+12"]
 
 
 # --- figures that show something -------------------------------------------------------
@@ -118,77 +150,77 @@ def smooth_run(tmp_path: Path) -> Path:
 
 
 def test_every_figure_shows_lines_not_a_band(smooth_run):
-    paths = make_plots(smooth_run)
+    # the figures as Matplotlib draws their description (the SVGs themselves are checked
+    # in Chromium: test_report's browser test)
+    paths = make_plots(smooth_run, "png")
     assert {p.name for p in paths} >= {"sensors_motors.png", "parameters.png", "figure6.png"}
     assert [problem for p in paths if (problem := content_problem(p))] == []
 
 
 def test_the_content_check_fails_on_a_band_and_on_blank_axes(tmp_path):
-    from homeokinesis.analysis.plots import _new, _save, _series
+    from homeokinesis.analysis.figure import Figure, colour, save
+    from homeokinesis.analysis.plots import _series
 
     t = np.arange(200_000)
-    fig = _new(1, 1, (10, 4))
+    fig = Figure(10, 4)
+    (ax,) = fig.grid(1, 1)
     for i in range(5):  # the figure of issue 22: every step of a noisy signal
-        _series(fig.axes[0], t, np.random.default_rng(i).uniform(-1, 1, len(t)), f"C{i}", label="")
-    band = _save(fig, tmp_path / "band.png")
+        _series(ax, t, np.random.default_rng(i).uniform(-1, 1, len(t)), colour(i, 5), label="")
+    band = save(fig, tmp_path / "band.png", "png")
     assert "solid band" in content_problem(band)
-    blank = _save(_new(1, 1, (10, 4)), tmp_path / "blank.png")
+    empty = Figure(10, 4)
+    empty.grid(1, 1)
+    blank = save(empty, tmp_path / "blank.png", "png")
     assert "blank" in content_problem(blank)
 
 
 def test_sensors_and_motors_show_three_windows_named_by_meta(smooth_run):
-    import matplotlib.figure
-
     from homeokinesis.analysis import plots
+    from homeokinesis.analysis.figure import Line, Text, legend_columns
 
     seen = {}
-    save = plots._save
+    save = plots.save
 
-    def keep(fig: matplotlib.figure.Figure, path: Path) -> Path:
-        seen[path.name] = fig
-        return save(fig, path)
+    def keep(fig, path, fmt):
+        seen[path.stem] = fig
+        return save(fig, path, fmt)
 
-    plots._save = keep
+    plots.save = keep
     try:
         make_plots(smooth_run)
     finally:
-        plots._save = save
-    fig = seen["sensors_motors.png"]
-    windows_ax, whole, _motors, _ = fig.axes  # in the order made: a kind at a time
-    assert [t.get_text() for t in windows_ax.texts] == [
+        plots.save = save
+    fig = seen["sensors_motors"]
+    windows_ax, motors_ax, whole, _ = fig.axes  # the window rows, then the whole-run rows
+    assert [t.text for t in windows_ax.items if isinstance(t, Text)] == [
         "early: steps 0-299",
         "onset (step 600): steps 450-749",
         "late: steps 19700-19999",
     ]
     # the x labels are the steps of each window (round ones, inside it)
-    ticks = [int(t.get_text()) for t in windows_ax.get_xticklabels()]
+    ticks = [int(s) for _, s in windows_ax.ticks(windows_ax.limits()[0], "x")]
     assert ticks and ticks == sorted(ticks) and all(t % 50 == 0 for t in ticks)
     assert any(0 < t < 299 for t in ticks) and any(19700 < t < 19999 for t in ticks)
-    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None]
-    labels = [[t.get_text() for t in leg.get_texts()] for leg in legends]
-    assert labels == [
-        ["hip_angle", "knee_angle", "ankle_angle"],
-        ["hip_motor", "knee_motor", "ankle_motor"],
-    ]
-    for leg in legends:  # outside the axes, on their right
-        box = leg.get_window_extent(fig.canvas.get_renderer())
-        assert box.x0 >= leg.axes.get_window_extent().x1
+    assert [e.label for e in windows_ax.legend] == ["hip_angle", "knee_angle", "ankle_angle"]
+    assert [e.label for e in motors_ax.legend] == ["hip_motor", "knee_motor", "ankle_motor"]
+    for ax in (windows_ax, motors_ax):  # outside the panel, on its right, inside the figure
+        assert ax.legend_at == "right"
+        _, widths = legend_columns(ax, fig.width * 100)
+        assert ax.box[2] + 0.01 + sum(widths) / (fig.width * 100) < 1.0
     # the whole-run rows: each channel's min and max per bin, at most RUN_BINS points
-    assert len(whole.lines) == 3  # a channel's max, a break, its min backwards
-    assert all(len(ln.get_xdata()) <= 2 * plots.RUN_BINS + 1 for ln in whole.lines)
-    top = max(np.nanmax(ln.get_ydata()) for ln in whole.lines)
-    bottom = min(np.nanmin(ln.get_ydata()) for ln in whole.lines)
+    lines = [it for it in whole.items if isinstance(it, Line)]
+    assert len(lines) == 3  # a channel's max, a break, its min backwards
+    assert all(len(ln.x) <= 2 * plots.RUN_BINS + 1 for ln in lines)
+    top = max(np.nanmax(ln.y) for ln in lines)
+    bottom = min(np.nanmin(ln.y) for ln in lines)
     assert top == pytest.approx(0.81, abs=0.01) and bottom == pytest.approx(-0.81, abs=0.01)
     # parameters: labelled axes, the outlier left out of the y range and named
-    par = {
-        ax.get_title().split(" ")[0]: ax for ax in seen["parameters.png"].axes if ax.get_visible()
-    }
+    par = {ax.title.split(" ")[0]: ax for ax in seen["parameters"].axes}
     assert (
-        par["normmot"].get_ylim()[1] < 2
-        and "off scale: 1.5e+12 at step 0" in par["normmot"].get_title()
+        par["normmot"].limits()[1][1] < 2 and "off scale: 1.5e+12 at step 0" in par["normmot"].title
     )
-    assert "every entry 0 throughout" in par["b"].get_title()
-    assert all(ax.get_ylabel() and ax.get_xlabel() == "control step" for ax in par.values())
+    assert "every entry 0 throughout" in par["b"].title
+    assert all(ax.ylabel and ax.xlabel == "control step" for ax in par.values())
 
 
 def test_windows_at_documented_moments():

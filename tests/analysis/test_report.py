@@ -15,7 +15,6 @@ import fnmatch
 import html
 import importlib
 import inspect
-import io
 import json
 import os
 import pkgutil
@@ -29,6 +28,7 @@ import tomllib
 from collections.abc import Iterator
 from html.parser import HTMLParser
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -38,12 +38,13 @@ import tomli_w
 from homeokinesis.analysis import metric_docs, metrics, stamper
 from homeokinesis.analysis.metric_docs import DEFINITIONS, definition
 from homeokinesis.analysis.metrics import write_metrics
+from homeokinesis.analysis.plots import make_plots
 from homeokinesis.analysis.report import (
     FIGURE_CAPTIONS,
     NO_DEFINITION,
     fmt,
+    image_size,
     metric_sections,
-    png_size,
     undefined_metrics,
     write_report,
     write_sweep_report,
@@ -210,30 +211,48 @@ def test_every_metric_is_shown_with_its_value_and_definition(real_run, real_repo
 
 @pytest.mark.slow
 def test_figures_are_embedded_and_decode(real_run, real_report):
-    from PIL import Image
 
     page = _Page(real_report[1])
     order = list(FIGURE_CAPTIONS)
-    plots = sorted((real_run / "plots").glob("*.png"), key=lambda p: order.index(p.stem))
+    plots = sorted((real_run / "plots").glob("*.svg"), key=lambda p: order.index(p.stem))
     assert len(plots) >= 4
     # the run's own figures, in the order of their captions, each with its caption
-    assert [p.stem for p in plots] == [n for n in order if (real_run / f"plots/{n}.png").exists()]
+    assert [p.stem for p in plots] == [n for n in order if (real_run / f"plots/{n}.svg").exists()]
     for p in plots:
         assert FIGURE_CAPTIONS[p.stem] in html.unescape(real_report[1])
     assert [img["alt"] for img in page.images] == [p.name for p in plots]
     for img, path in zip(page.images, plots):
-        head = "data:image/png;base64,"
+        head = "data:image/svg+xml;base64,"
         assert img["src"].startswith(head)
         data = base64.b64decode(img["src"][len(head) :], validate=True)
         assert data == path.read_bytes()
-        with Image.open(io.BytesIO(data)) as im:
-            im.load()
-            assert im.size == png_size(data) == (int(img["width"]), int(img["height"]))
+        root = ElementTree.fromstring(data)
+        size = (int(root.get("width")), int(root.get("height")))
+        assert size == image_size(data) == (int(img["width"]), int(img["height"]))
+
+
+def test_a_png_drawn_on_demand_is_shown_only_where_no_svg_is(tmp_path):
+    from PIL import Image
+
+    run = tmp_path / "run"
+    (run / "plots").mkdir(parents=True)
+    (run / "config.toml").write_text(tomli_w.dumps({"scenario": "x", "seed": 0, "steps": 5}))
+    (run / "plots" / "figure6.svg").write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" width="30" height="20"></svg>'
+    )
+    for name in ("figure6", "old"):  # one beside its SVG, one from an older run
+        Image.new("RGB", (40, 10), "white").save(run / "plots" / f"{name}.png")
+    (run / "plots" / "broken.svg").write_text("not a figure")
+    page = _Page(write_report(run).read_text())
+    assert [i["alt"] for i in page.images] == ["figure6.svg", "old.png"]
+    assert [(i["width"], i["height"]) for i in page.images] == [("30", "20"), ("40", "10")]
+    assert "plots/broken.svg</a> is not a figure (PNG or SVG)" in (run / "report.html").read_text()
 
 
 @pytest.mark.slow
 def test_every_figure_of_a_real_run_shows_something(real_run):
-    plots = sorted((real_run / "plots").glob("*.png"))
+    # as Matplotlib draws the figures' descriptions (Chromium checks the SVGs themselves)
+    plots = make_plots(real_run, "png")
     assert len(plots) >= 5
     assert [problem for p in plots if (problem := content_problem(p))] == []
 
@@ -256,9 +275,9 @@ def test_report_is_fast(real_run, tmp_path):
     """About 10 figures: the run's, each copied once more."""
     run = tmp_path / "run"
     shutil.copytree(real_run, run, ignore=shutil.ignore_patterns("checkpoints"))
-    for p in sorted((run / "plots").glob("*.png")):
+    for p in sorted((run / "plots").glob("*.svg")):
         shutil.copy(p, p.with_name(f"copy-{p.name}"))
-    n = len(list((run / "plots").glob("*.png")))
+    n = len(list((run / "plots").glob("*.svg")))
     assert n >= 8
     write_report(run)  # warm the file cache
     t0 = time.perf_counter()
@@ -454,7 +473,7 @@ def _sweep(tmp_path: Path, real_run: Path, variants: list[dict]) -> Path:
 
 def _decoded(img: dict) -> tuple[int, int]:
     data = base64.b64decode(img["src"].split(",", 1)[1], validate=True)
-    size = png_size(data)
+    size = image_size(data)
     assert size is not None and size[0] > 100
     return size
 
@@ -613,8 +632,19 @@ _PROBE = """(async () => {
   })));
   await Promise.all([...document.images].map(i => i.decode().catch(() => null)));
   return {
-    images: [...document.images].map(i => ({alt: i.alt, complete: i.complete,
-                                              width: i.naturalWidth, height: i.naturalHeight})),
+    images: [...document.images].map(i => {
+      // the image as the browser draws it, at its own size, as a PNG data URL
+      let pixels = null;
+      if (i.naturalWidth) {
+        const c = document.createElement('canvas');
+        c.width = i.naturalWidth;
+        c.height = i.naturalHeight;
+        c.getContext('2d').drawImage(i, 0, 0);
+        pixels = c.toDataURL('image/png');
+      }
+      return {alt: i.alt, complete: i.complete, width: i.naturalWidth,
+              height: i.naturalHeight, pixels: pixels};
+    }),
     videos: videos.map(v => ({src: v.currentSrc, readyState: v.readyState,
                               error: v.error ? v.error.code + ' ' + v.error.message : null,
                               width: v.videoWidth, duration: v.duration})),
@@ -654,7 +684,11 @@ def _open_in_chromium(exe: str, page: Path) -> tuple[dict, list[str]]:
             session=session,
         )
         assert "exceptionDetails" not in result, result
-        return result["result"]["value"], _errors(browser.events)
+        seen = result["result"]["value"]
+        for img in seen["images"]:
+            if img.get("pixels"):
+                img["pixels"] = base64.b64decode(img["pixels"].split(",", 1)[1])
+        return seen, _errors(browser.events)
 
 
 @pytest.mark.slow
@@ -666,7 +700,10 @@ def test_run_page_loads_its_figures_and_video_in_chromium(chromium, real_run, re
     n = len(_Page(text).images)
     assert n >= 4 and len(seen["images"]) == n
     for img in seen["images"]:
-        assert img["complete"] and img["width"] > 0 and img["height"] > 0, img
+        assert img["complete"] and img["width"] > 0 and img["height"] > 0, img["alt"]
+    # every figure, as Chromium drew its SVG, shows lines: not blank, not a band
+    problems = [content_problem(img["pixels"], img["alt"]) for img in seen["images"]]
+    assert [p for p in problems if p] == []
     [video] = seen["videos"]
     assert video["error"] is None and video["readyState"] >= 1, video
     assert video["src"].endswith("/video.mp4") and video["width"] > 0

@@ -547,7 +547,9 @@ def test_a_signal_while_plotting_is_a_message_and_its_exit_status(
 
     out = tmp_path / "plotted"
     shutil.copytree(reference, out)
-    monkeypatch.setattr(plots, "make_plots", lambda d: os.kill(os.getpid(), signal.SIGTERM))
+    monkeypatch.setattr(
+        plots, "make_plots", lambda d, fmt="svg": os.kill(os.getpid(), signal.SIGTERM)
+    )
     assert main(["plot", str(out)]) == 143
     assert signal.getsignal(signal.SIGTERM) == signal.SIG_DFL  # main put it back
     assert "Traceback" not in capsys.readouterr().err
@@ -610,7 +612,7 @@ def test_the_console_scripts_run_ends_without_teardown_and_loses_nothing(tmp_pat
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert f"report: {out / 'report.html'}" in proc.stderr
     assert json.loads((out / "metrics.json").read_text())["run"]["last_step"] == 299
-    assert len(list((out / "plots").glob("*.png"))) >= 5
+    assert len(list((out / "plots").glob("*.svg"))) >= 5
     assert (out / "report.html").read_text().rstrip().endswith("</html>")
     assert read_stream(out, "signals")["step"][-1] == 299
     assert not (out / "run.lock").exists()

@@ -93,7 +93,7 @@ def test_the_cli_writes_a_run_directory_for_a_model_file(tmp_path, capsys):
         "fshin",
         "ffoot",
     }
-    assert list((out / "plots").glob("*.png"))
+    assert list((out / "plots").glob("*.svg"))
     assert "root_displacement" in capsys.readouterr().out
 
 

@@ -52,7 +52,7 @@ def test_a_rule_is_picked_by_one_setting_and_logged_by_its_own_names(rule, tmp_p
     from homeokinesis.analysis.plots import make_plots
 
     write_metrics(tmp_path / "r")
-    assert tmp_path / "r" / "plots" / "parameters.png" in make_plots(tmp_path / "r")
+    assert tmp_path / "r" / "plots" / "parameters.svg" in make_plots(tmp_path / "r")
     # config.toml names the rule and reads back to the same config
     back = from_mapping(RunConfig, load_config_file(tmp_path / "r" / "config.toml"))
     assert back == cfg

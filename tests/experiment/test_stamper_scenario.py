@@ -48,5 +48,5 @@ def test_corner_scenario_moves_the_robot_and_the_sensors_see_the_walls(tmp_path)
     assert metrics["event_steps"] == [1000, 2000]
     eig = metrics["eigenfrequency"]
     assert 1.0 < eig["roll_hz"] < 3.0 and 1.0 < eig["pitch_hz"] < 3.0
-    assert (tmp_path / "st" / "plots" / "figure2.png").stat().st_size > 10_000
-    assert (tmp_path / "st" / "plots" / "figure3.png").stat().st_size > 10_000
+    assert (tmp_path / "st" / "plots" / "figure2.svg").stat().st_size > 10_000
+    assert (tmp_path / "st" / "plots" / "figure3.svg").stat().st_size > 10_000

@@ -143,7 +143,7 @@ def test_a_robot_from_another_package_runs_with_no_change_here(tmp_path):
     assert "swing" in ran.stdout or "angle_range" in ran.stdout  # its own summary column
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["robot"] == "pendulum" and metrics["angle_range"] > 0
-    assert (out / "report.html").is_file() and (out / "plots" / "sensors_motors.png").exists()
+    assert (out / "report.html").is_file() and (out / "plots" / "sensors_motors.svg").exists()
     agent = json.loads((out / "meta.json").read_text())["agents"][0]
     assert agent["sensor_names"] == ["x0"]  # a robot that names none: by number
     swept = _cli(

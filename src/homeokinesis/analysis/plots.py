@@ -1,7 +1,8 @@
 """Figures of a run, drawn from its logs on disk (paper Figs. 6-8, plus sensors and motors).
 
-Matplotlib is imported here only, and used through its object API on the Agg canvas, so
-making plots never touches pyplot's global state or needs a display.
+Each figure is described as data (:mod:`homeokinesis.analysis.figure`) and written as SVG
+by our own writer (no Matplotlib in a run), or as PNG or PDF through Matplotlib on demand
+(``make_plots(run_dir, fmt="png")``, ``homeokinesis plot DIR --format png``).
 """
 
 from __future__ import annotations
@@ -12,14 +13,23 @@ import re
 import warnings
 from pathlib import Path
 
-import matplotlib as mpl
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
-from matplotlib.ticker import MaxNLocator
 
 from homeokinesis.analysis.cache import read_columns
+from homeokinesis.analysis.figure import (
+    FORMATS,
+    LEGEND_ROWS,
+    Axes,
+    Entry,
+    Figure,
+    Rule,
+    Span,
+    Text,
+    colour,
+    nice_ticks,
+    save,
+    sub,
+)
 from homeokinesis.analysis.logs import (
     agent_matrix,
     agent_vectors,
@@ -69,25 +79,22 @@ RUN_BINS = 150
 #: normmot is 1.5e12 at step 0, then about 1).
 START_FRACTION = 0.01
 OUTLIER_SPANS = 2.0
-#: Most legend entries a column of an outside legend holds.
-LEGEND_ROWS = 12
-#: zlib level of the PNG files (1 fastest, 9 smallest).
-PNG_COMPRESSION = 1
-#: Agg draws long, dense paths in pieces of this many segments: one long zigzag path (a
-#: motor flipping sign every step) is several times slower to rasterise in one piece.
-AGG_CHUNKSIZE = 1_000
 
 
-def make_plots(run_dir: str | Path) -> list[Path]:
-    """Write the run's figures into ``run_dir/plots/``.
+def make_plots(run_dir: str | Path, fmt: str = "svg") -> list[Path]:
+    """Write the run's figures into ``run_dir/plots/`` as ``fmt`` files (one of
+    :data:`~homeokinesis.analysis.figure.FORMATS`; "svg" by default, drawn without
+    Matplotlib).
 
     Figures 6 and 7 need the params stream; figure 8 needs the snake observables
     (``center_x``, ``center_y``, ``altitude_max``, ``altitude_min``). A figure whose data
     are missing is skipped.
 
     Returns:
-        Paths of the PNG files written.
+        Paths of the files written.
     """
+    if fmt not in FORMATS:
+        raise ValueError(f"figure format {fmt!r}: choose one of {', '.join(FORMATS)}")
     run_dir = Path(run_dir)
     meta = read_meta(run_dir)
     agents = meta.get("agents") or []
@@ -122,22 +129,22 @@ def make_plots(run_dir: str | Path) -> list[Path]:
         _names(first, "sensor_names", "x", ns),
         _names(first, "channel_names", "y", nm),
     )
-    written = [_sensors_motors(out_dir, p, steps, x, y, sensors, motors, onset)]
+    figures = {"sensors_motors": _sensors_motors(p, steps, x, y, sensors, motors, onset)}
     par = read_columns(run_dir, "params") if has_stream(run_dir, "params") else None
     if par is not None:
-        written.append(_parameters(out_dir, p, par))
+        figures["parameters"] = _parameters(p, par)
     if par is not None and set(_param_columns(p, ns, nm)) <= set(par):
         C, A = agent_matrix(par, p, "C", nm, ns), agent_matrix(par, p, "A", ns, nm)
-        written.append(_figure6(out_dir, p, par["step"], C, A, onset, sensors, motors))
-        written.append(_figure7(out_dir, p, par["step"], C, A, meta, sensors, motors))
+        figures["figure6"] = _figure6(p, par["step"], C, A, onset, sensors, motors)
+        figures["figure7"] = _figure7(p, par["step"], C, A, meta, sensors, motors)
     if snake and track_agents:
-        written.append(_figure8(out_dir, p, steps, sig, track_agents))
+        figures["figure8"] = _figure8(p, steps, sig, track_agents)
     from homeokinesis.analysis.metrics.run import _entry
 
     entry = _entry(first)
     if entry is not None and entry.plots is not None:
-        written += entry.resolve("plots")(out_dir, first, run_dir, meta)
-    return written
+        figures.update(entry.resolve("plots")(first, run_dir, meta))
+    return [save(fig, out_dir / f"{name}.{fmt}", fmt) for name, fig in figures.items()]
 
 
 def _names(agent: dict, key: str, symbol: str, n: int) -> list[str]:
@@ -146,7 +153,7 @@ def _names(agent: dict, key: str, symbol: str, n: int) -> list[str]:
     names = agent.get(key)
     if isinstance(names, list) and len(names) == n:
         return [str(v) for v in names]
-    return [_sub(symbol, i) for i in range(n)]
+    return [sub(symbol, i) for i in range(n)]
 
 
 def _metrics_onset(run_dir: Path, p: str) -> int | None:
@@ -170,7 +177,7 @@ def _metrics_onset(run_dir: Path, p: str) -> int | None:
 _PARAM = re.compile(r"(?P<name>.+?)(?P<i>\d+)(?:_(?P<j>\d+))?")
 
 
-def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
+def _parameters(p: str, par: dict[str, np.ndarray]) -> Figure:
     """Every matrix and vector the controller logged (its params(), whatever the rule),
     one panel each: a matrix's entries' means per bin (its diagonal in colour, the rest
     grey), a vector's entries' min and max per bin, and a y range that leaves out a
@@ -186,10 +193,16 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
     ncols = 2
     nrows = max(1, math.ceil(len(groups) / ncols))
     height = 3.0 * nrows + 0.8
-    fig = _new(
+    fig = Figure(
+        12.5,
+        height,
+        title=f"{p}: the controller's parameters (params()) per bin of {_bin_steps(ps)} "
+        "control steps: a matrix's entries' means, a vector's entries' min and max",
+        title_size=11,
+    )
+    panels = fig.grid(
         nrows,
         ncols,
-        (12.5, height),
         top=1 - 0.75 / height,
         bottom=0.55 / height,
         left=0.07,
@@ -197,12 +210,11 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
         wspace=0.45,
         hspace=0.8,
     )
-    axes = fig.axes
-    for ax, (name, cols) in zip(axes, groups.items()):
+    fig.axes = panels[: len(groups)]
+    for ax, (name, cols) in zip(panels, groups.items()):
         values = np.column_stack([par[c] for c, _, _ in cols]).astype(np.float64)
         lims, note = _robust_limits(ps, values)
         matrix = any(j is not None for _, _, j in cols)
-        handles = []
         if matrix:  # many entries: each one's mean per bin, the diagonal's in colour
             t, mean = _bin_reduce(ps, values, np.nanmean)
             n_diag = sum(i == j for _, i, j in cols)
@@ -211,38 +223,28 @@ def _parameters(out_dir: Path, p: str, par: dict[str, np.ndarray]) -> Path:
                 gaps = np.full((1, len(off)), np.nan)
                 ys = np.concatenate((mean[:, off], gaps)).T.ravel()
                 xs = np.tile(np.append(t, np.nan), len(off))
-                ax.plot(xs, ys, color="0.55", lw=0.5, alpha=0.7)
+                ax.line(xs, ys, "#8c8c8c", width=0.5)
             for k, (_c, i, j) in enumerate(cols):
                 if i == j:
-                    ax.plot(t, mean[:, k], color=_colour(i, n_diag), lw=0.9)
-            # no legend (text is most of the drawing time): the title says it
+                    ax.line(t, mean[:, k], colour(i, n_diag), width=0.9)
             what = "diagonal in colour"
         else:  # a vector: each entry's min and max per bin, which a mean would hide (DEP's
             # h follows the motors from step to step)
             t, lo = _bin_reduce(ps, values, np.nanmin)
             _, hi = _bin_reduce(ps, values, np.nanmax)
             for k, (_c, i, _j) in enumerate(cols):
-                colour = _colour(k, len(cols))
-                handles += ax.plot(t, hi[:, k], color=colour, lw=0.7, label=_sub(name, i))
-                ax.plot(t, lo[:, k], color=colour, lw=0.7)
+                c = colour(k, len(cols))
+                ax.line(t, hi[:, k], c, width=0.7, label=sub(name, i))
+                ax.line(t, lo[:, k], c, width=0.7)
             what = "min, max per bin"
-        if lims is not None:
-            ax.set_ylim(*lims)
+            if len(ax.legend) > 2 * LEGEND_ROWS:
+                ax.legend = []
+        ax.ylim = lims
         title = f"{name} ({len(cols)} entries; {what})"
-        ax.set_title(f"{title}\n{note}" if note else title, fontsize=10)
-        ax.set_xlabel("control step", fontsize=9)
-        ax.set_ylabel(f"{name} entries", fontsize=9)
-        ax.tick_params(labelsize=8)
-        if handles and len(handles) <= 2 * LEGEND_ROWS:
-            _legend_right(ax, handles, fontsize=8)
-    for ax in axes[len(groups) :]:
-        ax.set_visible(False)
-    fig.suptitle(
-        f"{p}: the controller's parameters (params()) per bin of {_bin_steps(ps)} control "
-        "steps: a matrix's entries' means, a vector's entries' min and max",
-        fontsize=11,
-    )
-    return _save(fig, out_dir / "parameters.png")
+        ax.title = f"{title}\n{note}" if note else title
+        ax.xlabel, ax.ylabel = "control step", f"{name} entries"
+        ax.legend_size = 8
+    return fig
 
 
 def _bin_steps(t: np.ndarray, bins: int = ENVELOPE_BINS) -> int:
@@ -312,100 +314,27 @@ def _robust_limits(t: np.ndarray, v: np.ndarray) -> tuple[tuple[float, float] | 
     return (lo - margin, hi + margin), note
 
 
-def _colour(i: int, n: int) -> str | tuple:
-    """Channel ``i`` of ``n``: Matplotlib's ten default colours, a colour map for more."""
-    if n <= 10:
-        return f"C{i % 10}"
-    from matplotlib import colormaps
-
-    return colormaps["turbo"](0.05 + 0.9 * i / max(1, n - 1))
-
-
-def _legend_right(ax, handles, **kwargs) -> None:
-    """A legend just right of ``ax``, outside the data, LEGEND_ROWS entries a column."""
-    ncols = max(1, math.ceil(len(handles) / LEGEND_ROWS))
-    kwargs.setdefault("fontsize", "small")
-    ax.legend(
-        handles=handles,
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-        borderaxespad=0.0,
-        ncols=ncols,
-        handlelength=1.2,
-        columnspacing=0.8,
-        **kwargs,
-    )
-
-
 #: Most entries of a legend below an axes (two rows of LEGEND_BELOW_COLUMNS); an axes
 #: with more lines says in its title how its colours run instead.
 LEGEND_BELOW_COLUMNS = 7
 
 
-def _legend_below(ax, ncols: int | None = None, **kwargs) -> None:
-    """A legend under ``ax`` (below its x label), outside the data, in at most two rows;
-    with more entries than fit, a note in the title instead (the colours run from blue to
-    red with the index, see :func:`_colour`)."""
-    n = len(ax.get_legend_handles_labels()[0])
+def _legend_below(ax: Axes, ncols: int | None = None) -> None:
+    """Put ``ax``'s legend under it (below its x label), outside the data, in at most two
+    rows; with more entries than fit, a note in the title instead (the colours run from
+    blue to red with the index, see :func:`~homeokinesis.analysis.figure.colour`)."""
+    n = len(ax.legend)
     if n > 2 * LEGEND_BELOW_COLUMNS:
-        ax.set_title(ax.get_title() + "\n(colour: the index j, from blue to red)", fontsize=9)
+        ax.title += "\n(colour: the index j, from blue to red)"
+        ax.legend = []
         return
-    kwargs.setdefault("fontsize", "small")
-    ax.legend(
-        loc="upper center",
-        bbox_to_anchor=(0.5, -0.2),
-        borderaxespad=0.0,
-        ncols=max(1, ncols or min(LEGEND_BELOW_COLUMNS, n)),
-        handlelength=1.2,
-        columnspacing=0.9,
-        **kwargs,
-    )
+    ax.legend_at = "below"
+    ax.legend_cols = max(1, ncols or min(LEGEND_BELOW_COLUMNS, n))
 
 
 def _param_columns(p: str, ns: int, nm: int) -> list[str]:
     cols = [f"{p}/C{i}_{j}" for i in range(nm) for j in range(ns)]
     return cols + [f"{p}/A{i}_{j}" for i in range(ns) for j in range(nm)]
-
-
-def _new(nrows: int, ncols: int, size: tuple[float, float], **margins: float) -> Figure:
-    # fixed margins: constrained layout measures every text and took half the drawing time
-    fig = Figure(figsize=size, dpi=DPI)
-    FigureCanvasAgg(fig)
-    grid = {"left": 0.08, "right": 0.98, "bottom": 0.12, "top": 0.86, "wspace": 0.22}
-    grid.update({"hspace": 0.45, **margins})
-    fig.subplots(nrows, ncols, squeeze=False, gridspec_kw=grid)
-    # at most 5 tick intervals along x and 4 along y (Matplotlib's default steps, so still
-    # round numbers): ticks are most of the drawing time (see docs/speed.md)
-    for ax in fig.axes:
-        ax.locator_params(axis="x", nbins=5)
-        ax.locator_params(axis="y", nbins=4)
-    return fig
-
-
-def _save(fig: Figure, path: Path) -> Path:
-    """Draw ``fig`` on its Agg canvas and write it as an RGB PNG (what ``fig.savefig``
-    draws, without the alpha channel of an opaque figure, compressed at PNG_COMPRESSION:
-    zlib's level 6 took longer than drawing some figures, for files 5-10% smaller)."""
-    from PIL import Image, PngImagePlugin
-
-    with mpl.rc_context({"agg.path.chunksize": AGG_CHUNKSIZE}):
-        fig.canvas.draw()
-    rgb = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-    info = PngImagePlugin.PngInfo()
-    info.add_text("Software", f"Matplotlib version{mpl.__version__}, https://matplotlib.org/")
-    Image.fromarray(rgb).save(
-        path, format="png", compress_level=PNG_COMPRESSION, dpi=(DPI, DPI), pnginfo=info
-    )
-    return path
-
-
-_SUBSCRIPTS = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
-
-
-def _sub(name: str, *index: int) -> str:
-    """A label with Unicode subscripts, ``_sub("A", 1, 0)`` = A₁,₀: mathtext ($A_{1,0}$)
-    parses each label anew in every process, about 15 ms a label."""
-    return name + ",".join(str(i) for i in index).translate(_SUBSCRIPTS)
 
 
 def _stride(n: int, most: int = MAX_POINTS) -> int:
@@ -426,19 +355,15 @@ def _envelope(t: np.ndarray, v: np.ndarray, most: int = ENVELOPE_POINTS):
     return np.repeat(t[::k], 2), np.column_stack((lo, hi)).ravel()
 
 
-def _series(ax, t: np.ndarray, v: np.ndarray, color: str, *, label: str, lw: float = 0.5):
-    """Draw the series ``v`` over ``t``, both (T,); a long one as the band between the min
-    and the max of each bin of :func:`_envelope`, filled and outlined with a ``lw`` line
-    (it looks like the envelope's zigzag drawn as a line, which Agg strokes 4x slower).
-
-    Returns:
-        Its legend entry: the line drawn, or a line of the band's colour and ``label``.
-    """
+def _series(ax: Axes, t: np.ndarray, v: np.ndarray, color: str, *, label: str, lw: float = 0.5):
+    """Draw the series ``v`` over ``t``, both (T,), with its legend entry ``label``; a long
+    one as the band between the min and the max of each bin of :func:`_envelope`."""
     tt, vv = _envelope(t, v)
     if vv is v:
-        return ax.plot(t, v, color=color, lw=lw, label=label)[0]
-    ax.fill_between(tt[::2], vv[::2], vv[1::2], color=color, lw=lw)
-    return Line2D([], [], color=color, lw=lw, label=label)
+        ax.line(t, v, color, width=lw, label=label)
+        return
+    ax.band(tt[::2], vv[::2], vv[1::2], color)
+    ax.legend.append(Entry(label, color))
 
 
 def windows(steps: np.ndarray, onset: int | None, width: int = WINDOW_STEPS):
@@ -464,7 +389,6 @@ def windows(steps: np.ndarray, onset: int | None, width: int = WINDOW_STEPS):
 
 
 def _sensors_motors(
-    out_dir: Path,
     p: str,
     steps: np.ndarray,
     x: np.ndarray,
@@ -472,7 +396,7 @@ def _sensors_motors(
     sensors: list[str],
     motors: list[str],
     onset: int | None,
-) -> Path:
+) -> Figure:
     """Sensors ``x`` (T, ns) and motors ``y`` (T, nm): a row each of short windows at full
     resolution (:func:`windows`), then a row each of every channel's min and max per bin
     over the whole run, the windows shaded; legends right of the rows, with the channel
@@ -480,166 +404,150 @@ def _sensors_motors(
     wins = windows(steps, onset)
     n_legend_cols = max(math.ceil(len(sensors) / LEGEND_ROWS), math.ceil(len(motors) / LEGEND_ROWS))
     width = 11.5 + 1.3 * n_legend_cols
-    fig = Figure(figsize=(width, 9.5), dpi=DPI)
-    FigureCanvasAgg(fig)
+    fig = Figure(
+        width, 9.5, title=f"{p}: sensors and motors (above: three windows at full resolution)"
+    )
     right = 1 - (0.25 + 1.3 * n_legend_cols) / width
-    grid = fig.add_gridspec(4, 1, left=0.65 / width, right=right, bottom=0.065, top=0.91)
-    grid.update(hspace=0.62)
+    rows = fig.grid(4, 1, left=0.65 / width, right=right, bottom=0.065, top=0.91, hspace=0.62)
     kinds = (
         ("sensors", x, sensors, "sensor value (robot units)"),
         ("motors", y, motors, "motor value, in [-1, 1]"),
     )
-    # the windows side by side in one axes (an axes each costs as much to make and draw as
-    # all its lines): window k drawn at x = step + shift[k], a gap between them
+    # the windows side by side in one panel: window k drawn at x = step + shift[k], a gap
+    # between them
     gap = 0.04 * sum(b - a for _, a, b in wins)
     shift, x0 = [], 0.0
     for _, a, b in wins:
         shift.append(x0 - a)
         x0 += b - a + gap
     for row, (what, v, names, ylabel) in enumerate(kinds):
-        colours = [_colour(i, len(names)) for i in range(len(names))]
-        ax = fig.add_subplot(grid[row, 0])
-        ticks, labels = [], []
+        colours = [colour(i, len(names)) for i in range(len(names))]
+        ax = rows[row]
+        ticks = []
         for k, (label, a, b) in enumerate(wins):
-            rows = slice(*np.searchsorted(steps, (a, b)))
+            sel = slice(*np.searchsorted(steps, (a, b)))
             for i in range(v.shape[1]):
-                ax.plot(
-                    steps[rows] + shift[k],
-                    v[rows, i],
-                    color=colours[i],
-                    lw=0.8,
+                ax.line(
+                    steps[sel] + shift[k],
+                    v[sel, i],
+                    colours[i],
+                    width=0.8,
                     label=names[i] if k == 0 else None,
                 )
             if k:
-                ax.axvspan(a + shift[k] - gap, a + shift[k], color="0.88", lw=0)
-            ax.text(
-                (a + b - 1) / 2 + shift[k],
-                1.02,
-                f"{label}: steps {a}-{b - 1}",
-                transform=ax.get_xaxis_transform(),
-                ha="center",
-                va="bottom",
-                fontsize=9,
+                ax.add(Span(a + shift[k] - gap, a + shift[k], "#e0e0e0"))
+            ax.add(
+                Text((a + b - 1) / 2 + shift[k], 1.02, f"{label}: steps {a}-{b - 1}", 9, "center")
             )
-            # round steps inside the window, two or three: text is most of the drawing
-            inside = [t for t in MaxNLocator(nbins=3).tick_values(a, b - 1) if a < t < b - 1]
-            ticks += [t + shift[k] for t in inside]
-            labels += [f"{t:.0f}" for t in inside]
-        ax.set_xticks(ticks, labels)
-        ax.set_xlim(0, x0 - gap)
-        ax.set_ylabel(ylabel, fontsize=9)
-        ax.set_xlabel("control step", fontsize=9)
-        ax.tick_params(labelsize=8)
-        ax.locator_params(axis="y", nbins=4)
-        _legend_right(ax, ax.lines[: v.shape[1]], fontsize=8, title=what, title_fontsize=8)
-        ax = fig.add_subplot(grid[2 + row, :])
+            # round steps inside the window, two or three
+            inside = [t for t, _ in nice_ticks(a, b - 1, 3) if a < t < b - 1]
+            ticks += [(t + shift[k], f"{t:.0f}") for t in inside]
+        ax.xticks = ticks
+        ax.xlim = (0.0, x0 - gap)
+        ax.ylabel, ax.xlabel = ylabel, "control step"
+        ax.legend_title = what
+        ax = rows[2 + row]
         t, lo = _bin_reduce(steps, v, np.nanmin, RUN_BINS)
         _, hi = _bin_reduce(steps, v, np.nanmax, RUN_BINS)
         # one line a channel: along its max, a break, back along its min
         xs = np.concatenate((t, [np.nan], t[::-1]))
         for i in range(v.shape[1]):
             ys = np.concatenate((hi[:, i], [np.nan], lo[::-1, i]))
-            ax.plot(xs, ys, color=colours[i], lw=0.7)
+            ax.line(xs, ys, colours[i], width=0.7)
         for _label, a, b in wins if len(wins) > 1 else ():
-            ax.axvspan(a, b, color="0.6", alpha=0.3, lw=0)
-        ax.set_title(
-            f"{what}, whole run: min and max per {_bin_steps(steps, RUN_BINS)} steps"
-            + (" (shaded: the windows)" if len(wins) > 1 else ""),
-            fontsize=10,
+            ax.add(Span(a, b, "#999999", 0.3))
+        ax.title = f"{what}, whole run: min and max per {_bin_steps(steps, RUN_BINS)} steps" + (
+            " (shaded: the windows)" if len(wins) > 1 else ""
         )
-        ax.set_ylabel(ylabel, fontsize=9)
-        ax.set_xlabel("control step", fontsize=9)
-        ax.tick_params(labelsize=8)
-        ax.locator_params(axis="x", nbins=6)
-        ax.locator_params(axis="y", nbins=4)
+        ax.ylabel, ax.xlabel = ylabel, "control step"
+        ax.xbins = 6
         if len(steps):
-            ax.set_xlim(steps[0], steps[-1])
-    fig.suptitle(f"{p}: sensors and motors (above: three windows at full resolution)", fontsize=12)
-    return _save(fig, out_dir / "sensors_motors.png")
+            ax.xlim = (float(steps[0]), float(steps[-1]))
+    return fig
 
 
-def _figure6(out_dir: Path, p: str, ps, C, A, onset, sensors, motors) -> Path:
+def _figure6(p: str, ps, C, A, onset, sensors, motors) -> Figure:
     end = FIG6_STEPS if onset is None else max(FIG6_STEPS, onset + FIG6_AFTER_ONSET)
     end = min(end, FIG6_MAX_STEPS)
     rows = ps < ps[0] + end if len(ps) else ps.astype(bool)
     t = ps[rows]
-    fig = _new(1, 2, (11, 4.4), bottom=0.3, top=0.84)
-    left, right = fig.axes
+    fig = Figure(11, 4.4, title="Fig. 6: parameters of joint 0 in the initial phase")
+    left, right = fig.grid(1, 2, bottom=0.3, top=0.84, label_size=10, tick_size=10)
     for i in range(A.shape[1]):
-        left.plot(t, A[rows, i, 0], lw=0.8, color=_colour(i, A.shape[1]), label=_sub("A", i, 0))
+        left.line(t, A[rows, i, 0], colour(i, A.shape[1]), label=sub("A", i, 0))
     for j in range(C.shape[2]):
-        right.plot(t, C[rows, 0, j], lw=0.8, color=_colour(j, C.shape[2]), label=_sub("C", 0, j))
-    left.set(
-        title=f"{p}: world model, column of motor 0 ({motors[0]})",
-        ylabel="Aᵢ,₀ (dimensionless)",
-    )
-    right.set(title=f"{p}: controller, row of motor 0 ({motors[0]})", ylabel="C₀,ⱼ (dimensionless)")
-    for ax in fig.axes:
+        right.line(t, C[rows, 0, j], colour(j, C.shape[2]), label=sub("C", 0, j))
+    left.title = f"{p}: world model, column of motor 0 ({motors[0]})"
+    left.ylabel = "Aᵢ,₀ (dimensionless)"
+    right.title = f"{p}: controller, row of motor 0 ({motors[0]})"
+    right.ylabel = "C₀,ⱼ (dimensionless)"
+    for ax in (left, right):
+        ax.title_size = 12
         if onset is not None:
-            ax.axvline(onset, color="grey", ls=":", lw=1, label=f"onset (step {onset})")
-        ax.set_xlabel("control step")
-    _legend_below(left)
-    _legend_below(right)
-    fig.text(
-        0.5,
-        0.015,
-        "i, j: sensors " + ", ".join(f"{i} {n}" for i, n in enumerate(sensors[:12])),
-        ha="center",
-        fontsize=8,
-        color="0.3",
+            ax.add(Rule(onset, "x", "#808080", 1.0, "dotted"))
+            ax.legend.append(Entry(f"onset (step {onset})", "#808080", "dotted"))
+        ax.xlabel = "control step"
+        _legend_below(ax)
+    fig.notes.append(
+        (
+            0.5,
+            0.015,
+            "i, j: sensors " + ", ".join(f"{i} {n}" for i, n in enumerate(sensors[:12])),
+            8,
+        )
     )
-    fig.suptitle("Fig. 6: parameters of joint 0 in the initial phase")
-    return _save(fig, out_dir / "figure6.png")
+    return fig
 
 
-def _figure7(out_dir: Path, p: str, ps, C, A, meta, sensors, motors) -> Path:
+def _figure7(p: str, ps, C, A, meta, sensors, motors) -> Figure:
     joints = sorted({min(j, C.shape[1] - 1) for j in (1, 2)})
     rows = ps >= ps[-1] - FIG7_STEPS if len(ps) else ps.astype(bool)
     every = max(1, FIG7_EVERY // int(meta.get("param_log_every", 1) or 1))
     idx = np.flatnonzero(rows)[::every]
     t = ps[idx]
     height = 3.6 * len(joints) + 0.6
-    fig = _new(
-        len(joints), 2, (11, height), top=1 - 0.75 / height, bottom=0.95 / height, hspace=0.62
+    fig = Figure(
+        11, height, title=f"Fig. 7: parameters late in the run (every {FIG7_EVERY}th step)"
     )
-    axes = np.array(fig.axes).reshape(len(joints), 2)
-    for (left, right), i in zip(axes, joints):
+    panels = fig.grid(
+        len(joints),
+        2,
+        top=1 - 0.75 / height,
+        bottom=0.95 / height,
+        hspace=0.62,
+        label_size=10,
+        tick_size=10,
+        title_size=12,
+    )
+    for k, i in enumerate(joints):
+        left, right = panels[2 * k], panels[2 * k + 1]
         a_row = min(i, A.shape[1] - 1)
         for j in range(A.shape[2]):
-            left.plot(
-                t, A[idx, a_row, j], lw=0.8, color=_colour(j, A.shape[2]), label=_sub("A", a_row, j)
-            )
+            left.line(t, A[idx, a_row, j], colour(j, A.shape[2]), label=sub("A", a_row, j))
         for j in range(C.shape[2]):
-            right.plot(t, C[idx, i, j], lw=0.8, color=_colour(j, C.shape[2]), label=_sub("C", i, j))
-        left.set(
-            title=f"{p}: world model, row of sensor {a_row} ({sensors[a_row]})",
-            ylabel="Aᵢⱼ (dimensionless)",
-        )
-        right.set(
-            title=f"{p}: controller, row of motor {i} ({motors[i]})", ylabel="Cᵢⱼ (dimensionless)"
-        )
+            right.line(t, C[idx, i, j], colour(j, C.shape[2]), label=sub("C", i, j))
+        left.title = f"{p}: world model, row of sensor {a_row} ({sensors[a_row]})"
+        left.ylabel = "Aᵢⱼ (dimensionless)"
+        right.title = f"{p}: controller, row of motor {i} ({motors[i]})"
+        right.ylabel = "Cᵢⱼ (dimensionless)"
         for ax in (left, right):
-            ax.set_xlabel("control step")
+            ax.xlabel = "control step"
             _legend_below(ax)
-    fig.suptitle(f"Fig. 7: parameters late in the run (every {FIG7_EVERY}th step)")
-    return _save(fig, out_dir / "figure7.png")
+    return fig
 
 
-def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path:
-    fig = _new(1, 2, (11, 5.2), bottom=0.25, top=0.87)
-    left, right = fig.axes
+def _figure8(p: str, steps, sig, track_agents: list[str]) -> Figure:
+    fig = Figure(11, 5.2, title="Fig. 8: motion of the snake")
+    left, right = fig.grid(1, 2, bottom=0.25, top=0.87, label_size=10, tick_size=10, title_size=12)
     s = slice(None, None, _stride(len(steps)))
-    for q in track_agents:
+    for k, q in enumerate(track_agents):
         cx, cy = sig[f"{q}/center_x"], sig[f"{q}/center_y"]
-        (line,) = left.plot(cx[s], cy[s], lw=0.6, label=f"{q} centre")
-        left.plot(cx[0], cy[0], "o", color=line.get_color(), ms=7, mec="k", label=f"{q} start")
-    left.set(
-        title="centre projected on the plane",
-        xlabel="x (m)",
-        ylabel="y (m)",
-        aspect="equal",
-        adjustable="datalim",
-    )
+        c = colour(k, 10)
+        left.line(cx[s], cy[s], c, width=0.6, label=f"{q} centre")
+        left.line(cx[:1], cy[:1], c, marker="o", label=f"{q} start")
+    left.title = "centre projected on the plane"
+    left.xlabel, left.ylabel = "x (m)", "y (m)"
+    left.equal, left.xmargin = True, 0.05
     _legend_below(left, min(4, 2 * len(track_agents)))
 
     last = int(steps[-1])
@@ -649,14 +557,15 @@ def _figure8(out_dir: Path, p: str, steps, sig, track_agents: list[str]) -> Path
         else max(int(steps[0]), last - FIG8_WINDOW + 1)
     )
     rows = (steps >= start) & (steps < start + FIG8_WINDOW)
-    right.plot(steps[rows], sig[f"{p}/altitude_max"][rows], lw=0.8, label="max (highest segment)")
-    right.plot(steps[rows], sig[f"{p}/altitude_min"][rows], lw=0.8, label="min (lowest segment)")
-    right.axhline(JUMP_THRESHOLD, color="k", ls="--", lw=1, label=f"{JUMP_THRESHOLD} m (jump)")
-    right.set(
-        title=f"{p}: segment centre altitudes",
-        xlabel="control step",
-        ylabel="altitude (m)",
+    right.line(
+        steps[rows], sig[f"{p}/altitude_max"][rows], colour(0, 10), label="max (highest segment)"
     )
+    right.line(
+        steps[rows], sig[f"{p}/altitude_min"][rows], colour(1, 10), label="min (lowest segment)"
+    )
+    right.add(Rule(JUMP_THRESHOLD, "y", "#000000", 1.0, "dashed"))
+    right.legend.append(Entry(f"{JUMP_THRESHOLD} m (jump)", "#000000", "dashed"))
+    right.title = f"{p}: segment centre altitudes"
+    right.xlabel, right.ylabel = "control step", "altitude (m)"
     _legend_below(right, 3)
-    fig.suptitle("Fig. 8: motion of the snake")
-    return _save(fig, out_dir / "figure8.png")
+    return fig

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from homeokinesis.analysis import behaviour as B
+from homeokinesis.analysis.figure import Figure
 from homeokinesis.analysis.logs import agent_matrix, agent_vectors
 
 #: Window of the oscillation amplitude, s (100 control steps at 10 ms; about two periods
@@ -225,7 +226,7 @@ def _phase_bounds(steps: np.ndarray, meta: dict) -> list[tuple[int, int]]:
     return [(edges[i], edges[i + 1]) for i in range(len(edges) - 1)]
 
 
-def stamper_plots(out_dir: Path, agent: dict, run_dir: Path, meta: dict) -> list[Path]:
+def stamper_plots(agent: dict, run_dir: Path, meta: dict) -> dict[str, Figure]:
     """Figures 2 and 3 of a run's stamper agent, read from the run's logs."""
     from homeokinesis.analysis.cache import read_columns
     from homeokinesis.analysis.logs import has_stream, stream_columns
@@ -238,12 +239,13 @@ def stamper_plots(out_dir: Path, agent: dict, run_dir: Path, meta: dict) -> list
     par = None
     if has_stream(run_dir, "params") and set(cols) <= set(stream_columns(run_dir, "params")):
         par = read_columns(run_dir, "params", cols)
-    return plot_stamper(out_dir, agent, sig, par, meta)
+    return plot_stamper(agent, sig, par, meta)
 
 
-def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: dict) -> list[Path]:
+def plot_stamper(agent: dict, sig: dict, par: dict | None, meta: dict) -> dict[str, Figure]:
     """Figure 2 (free space, from a low initialisation) and Figure 3 (through the events)."""
-    from homeokinesis.analysis.plots import _new, _save, _series
+    from homeokinesis.analysis.figure import Rule, Text, colour
+    from homeokinesis.analysis.plots import _series
 
     p = agent["prefix"]
     ns, nm = int(agent["n_sensors"]), int(agent["n_motors"])
@@ -251,54 +253,51 @@ def plot_stamper(out_dir: Path, agent: dict, sig: dict, par: dict | None, meta: 
     x = agent_vectors(sig, p, "x", ns)
     bounds = _phase_bounds(steps, meta)
     events = [int(steps[a]) for a, _ in bounds[1:]]
-    written = []
+    figures = {}
     C = h = ps = None
     if par is not None and f"{p}/C0_0" in par:
         ps = par["step"]
         C = agent_matrix(par, p, "C", nm, ns)
         h = agent_vectors(par, p, "h", nm)
     for name, stop, title in (
-        ("figure2.png", bounds[0][1], "Fig. 2: from a low initialisation, free space"),
-        ("figure3.png", len(steps), "Fig. 3: environment-sensitive behaviour"),
+        ("figure2", bounds[0][1], "Fig. 2: from a low initialisation, free space"),
+        ("figure3", len(steps), "Fig. 3: environment-sensitive behaviour"),
     ):
-        if name == "figure3.png" and not events:
+        if name == "figure3" and not events:
             continue
-        fig = _new(2, 1, (11, 6.5), left=0.08, right=0.83, top=0.88, bottom=0.08)
-        ax_s, ax_p = fig.axes
+        fig = Figure(11, 6.5, title=title)
+        ax_s, ax_p = fig.grid(
+            2, 1, left=0.08, right=0.83, top=0.88, bottom=0.08, label_size=10, tick_size=10
+        )
         t = steps[:stop]
-        handles = []
         for i in range(ns):
             side = "left" if i == 0 else "right"
-            handles.append(
-                _series(ax_s, t, x[:stop, i], f"C{i}", lw=0.6, label=f"IR {side} (x{i})")
-            )
-        ax_s.set_ylabel("sensor value")
-        ax_s.set_title(f"{p}: infrared sensors", pad=14)  # room for the event labels
-        ax_s.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
+            _series(ax_s, t, x[:stop, i], colour(i, 10), lw=0.6, label=f"IR {side} (x{i})")
+        ax_s.ylabel = "sensor value"
+        ax_s.title = f"{p}: infrared sensors"
         if C is not None:
             keep = ps <= (t[-1] if len(t) else 0)
+            k = 0
             for i in range(nm):
                 for j in range(ns):
-                    ax_p.plot(ps[keep], C[keep, i, j], lw=0.8, label=f"C{i}{j}")
+                    ax_p.line(ps[keep], C[keep, i, j], colour(k, 10), label=f"C{i}{j}")
+                    k += 1
             for i in range(nm):
-                ax_p.plot(ps[keep], h[keep, i], lw=0.8, ls="--", label=f"H{i}")
-            ax_p.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
-        ax_p.set_ylabel("controller parameter")
-        ax_p.set_xlabel("control step")
-        ax_p.set_title(f"{p}: controller matrix C and bias H")
+                ax_p.line(ps[keep], h[keep, i], colour(k, 10), dash="dashed", label=f"H{i}")
+                k += 1
+        ax_p.ylabel = "controller parameter"
+        ax_p.xlabel = "control step"
+        ax_p.title = f"{p}: controller matrix C and bias H"
+        for ax in (ax_s, ax_p):
+            ax.title_size = 12
+            if len(t):
+                ax.xlim = (float(t[0]), float(t[-1]))
         for k, e in enumerate(events, start=1):
             if not (len(t) and e <= t[-1]):
                 continue
             for ax in (ax_s, ax_p):
-                ax.axvline(e, color="k", ls=":", lw=1)
+                ax.add(Rule(e, "x", "#000000", 1.0, "dotted"))
             label = PHASE_LABELS[k] if k < len(PHASE_LABELS) else f"move {k}"
-            ax_s.annotate(
-                f" {label} ({e})",
-                (e, 1.0),
-                xycoords=("data", "axes fraction"),
-                va="bottom",
-                fontsize=8,
-            )
-        fig.suptitle(title)
-        written.append(_save(fig, out_dir / name))
-    return written
+            ax_s.add(Text(e, 1.0, f" {label} ({e})", 8))
+        figures[name] = fig
+    return figures

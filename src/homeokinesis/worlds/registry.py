@@ -68,8 +68,9 @@ class RobotEntry:
             for sensors that are angles, the factor that turns the change of x per step
             into joint speed / top speed (the motion onset is measured on it); None:
             the sensors are speeds already.
-        plots: ``"module:function"`` of ``function(out_dir, agent, run_dir, meta) ->
-            list[Path]``, its own figures.
+        plots: ``"module:function"`` of ``function(agent, run_dir, meta) -> {name:
+            Figure}``, its own figures (:class:`homeokinesis.analysis.figure.Figure`,
+            written as plots/NAME.svg, or .png or .pdf on demand).
         video: ``"module:function"`` of ``function(run_dir, **options) -> Path``, the
             renderer of ``homeokinesis video`` and ``run --video`` (default: MuJoCo's, from
             the logged ``qpos``).

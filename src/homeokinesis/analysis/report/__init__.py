@@ -23,6 +23,7 @@ from homeokinesis.analysis.report.html import (
     NO_DEFINITION,
     REPORT_NAME,
     fmt,
+    image_size,
     png_size,
 )
 from homeokinesis.analysis.report.reading import flatten, metric_sections, undefined_metrics
@@ -56,6 +57,7 @@ __all__ = [
     "flatten",
     "flatten_config",
     "fmt",
+    "image_size",
     "is_sweep_dir",
     "metric_sections",
     "png_size",

@@ -199,12 +199,24 @@ def png_size(data: bytes) -> tuple[int, int] | None:
     return struct.unpack(">II", data[16:24])
 
 
+def image_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) in pixels of PNG bytes or of an SVG our figures write; None if
+    neither."""
+    if data.startswith(_PNG_SIGNATURE):
+        return png_size(data)
+    from homeokinesis.analysis.figure.svg import svg_size
+
+    return svg_size(data)
+
+
 def _img(data: bytes, alt: str) -> str:
-    """An <img> holding PNG bytes as a base64 data URI, with its size for the layout."""
-    wh = png_size(data)
+    """An <img> holding PNG or SVG bytes as a base64 data URI, with its size for the
+    layout."""
+    wh = image_size(data)
     size = f' width="{wh[0]}" height="{wh[1]}"' if wh else ""
+    kind = "png" if data.startswith(_PNG_SIGNATURE) else "svg+xml"
     b64 = base64.b64encode(data).decode("ascii")
-    return f'<img src="data:image/png;base64,{b64}" alt="{_e(alt)}"{size}>'
+    return f'<img src="data:image/{kind};base64,{b64}" alt="{_e(alt)}"{size}>'
 
 
 def _page(title: str, nav: list[tuple[str, str]], body: list[str]) -> str:

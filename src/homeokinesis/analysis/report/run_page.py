@@ -31,7 +31,7 @@ from homeokinesis.analysis.report.html import (
     _value_cell,
     _write_atomic,
     fmt,
-    png_size,
+    image_size,
 )
 from homeokinesis.analysis.report.reading import (
     _read_json,
@@ -292,7 +292,11 @@ FIGURE_CAPTIONS = {
 
 
 def _figures_html(run_dir: Path) -> str:
-    plots = sorted((run_dir / "plots").glob("*.png")) if (run_dir / "plots").is_dir() else []
+    folder = run_dir / "plots"
+    found = sorted(folder.glob("*.svg")) + sorted(folder.glob("*.png")) if folder.is_dir() else []
+    plots: dict[str, Path] = {}
+    for path in found:  # a figure's SVG (what runs write) before a PNG drawn on demand
+        plots.setdefault(path.stem, path)
     if not plots:
         return (
             '<p class="note">No figures in plots/: <code>homeokinesis plot '
@@ -300,13 +304,16 @@ def _figures_html(run_dir: Path) -> str:
             "<code>--no-plots</code>).</p>"
         )
     order = list(FIGURE_CAPTIONS)
-    plots.sort(key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.name))
+    ranked = sorted(
+        plots.values(),
+        key=lambda p: (order.index(p.stem) if p.stem in order else len(order), p.name),
+    )
     out = []
-    for path in plots:
+    for path in ranked:
         data = path.read_bytes()
         rel = f"plots/{path.name}"
-        if png_size(data) is None:
-            out.append(f'<p class="note">{_link(rel)} is not a PNG file.</p>')
+        if image_size(data) is None:
+            out.append(f'<p class="note">{_link(rel)} is not a figure (PNG or SVG).</p>')
             continue
         caption = FIGURE_CAPTIONS.get(path.stem)
         out.append(f'<figure id="fig-{_e(path.stem)}">{_img(data, path.name)}')
@@ -402,7 +409,7 @@ def render_report(run_dir: str | Path) -> str:
 def write_report(run_dir: str | Path) -> Path:
     """Write ``run_dir/report.html`` from the run's files on disk; return its path.
 
-    Reads config.toml, meta.json, metrics.json, plots/*.png, the videos (*.mp4) and the
+    Reads config.toml, meta.json, metrics.json, plots/*.svg (or *.png), the videos (*.mp4) and the
     names of timeseries/ and checkpoints/; any of them may be missing (an interrupted
     run), the page says so. Figures are embedded, the video and the logs are linked
     relative to the run directory, so the page opens from the file system.
