@@ -321,14 +321,17 @@ LEGEND_BELOW_COLUMNS = 7
 
 def _legend_below(ax: Axes, ncols: int | None = None) -> None:
     """Put ``ax``'s legend under it (below its x label), outside the data, in at most two
-    rows; with more entries than fit, a note in the title instead (the colours run from
-    blue to red with the index, see :func:`~homeokinesis.analysis.figure.colour`)."""
+    rows; with more entries than fit, its first and last entry and how the colours run
+    between them (from blue to red with the index, see
+    :func:`~homeokinesis.analysis.figure.colour`)."""
     n = len(ax.legend)
-    if n > 2 * LEGEND_BELOW_COLUMNS:
-        ax.title += "\n(colour: the index j, from blue to red)"
-        ax.legend = []
-        return
     ax.legend_at = "below"
+    if n > 2 * LEGEND_BELOW_COLUMNS:
+        first, last = ax.legend[0], ax.legend[-1]
+        between = Entry(f"... {n - 2} more (blue to red) ...", "none")
+        ax.legend = [first, between, last]
+        ax.legend_cols = 3
+        return
     ax.legend_cols = max(1, ncols or min(LEGEND_BELOW_COLUMNS, n))
 
 

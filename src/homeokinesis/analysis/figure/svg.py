@@ -303,11 +303,7 @@ def _panel(ax: Axes, k: int, W: float, H: float) -> str:
                 )
             )
     if ax.title:
-        above = max(
-            (it.size for it in ax.items if isinstance(it, Text) and it.y_axes and it.y >= 1.0),
-            default=0.0,
-        )
-        gap = 6 + (1.3 * _px(above) if above else 0)
+        gap = _title_gap(ax)
         out.append(
             _text(
                 0.5 * (fr.x0 + fr.x1),
@@ -337,6 +333,15 @@ def _panel(ax: Axes, k: int, W: float, H: float) -> str:
     return "".join(out)
 
 
+def _title_gap(ax: Axes) -> float:
+    """Pixels between a panel's top and its title's last line: more above text at its top."""
+    above = max(
+        (it.size for it in ax.items if isinstance(it, Text) and it.y_axes and it.y >= 1.0),
+        default=0.0,
+    )
+    return 6 + (1.3 * _px(above) if above else 0)
+
+
 def to_svg(fig: Figure) -> str:
     """The SVG document of ``fig`` (module docstring)."""
     W, H = fig.width * DPI, fig.height * DPI
@@ -345,9 +350,21 @@ def to_svg(fig: Figure) -> str:
         f'viewBox="0 0 {_f(W)} {_f(H)}" font-family="{FONT}">',
         f'<rect width="{_f(W)}" height="{_f(H)}" fill="#fff"/>',
     ]
-    if fig.title:
+    if fig.title:  # above the highest panel title (a title of several lines reaches up)
+        y = 0.02 * H + _px(fig.title_size)
+        for ax in fig.axes:
+            if ax.title:
+                lines = ax.title.count("\n") + 1
+                top = (1 - ax.box[3]) * H - _title_gap(ax) - lines * 1.2 * _px(ax.title_size)
+                y = min(y, top - 2)
         out.append(
-            _text(W / 2, 0.02 * H + _px(fig.title_size), fig.title, fig.title_size, anchor="middle")
+            _text(
+                W / 2,
+                max(y, 1.05 * _px(fig.title_size)),
+                fig.title,
+                fig.title_size,
+                anchor="middle",
+            )
         )
     for k, ax in enumerate(fig.axes):
         out.append(_panel(ax, k, W, H))
