@@ -206,7 +206,12 @@ def _short_run(src: Path, out: Path, steps: int, key: tuple[str, str] | None = N
 
 def _check(out: Path) -> None:
     missing = [n for n in RESULTS if not (out / n).is_file()]
-    missing += [f"plots/{f}.svg" for f in FIGURES if not (out / "plots" / f"{f}.svg").is_file()]
+    # SVG since the figures' own writer, PNG in a tree from before it (--base-src)
+    missing += [
+        f"plots/{f}.svg"
+        for f in FIGURES
+        if not any((out / "plots" / f"{f}.{ext}").is_file() for ext in ("svg", "png"))
+    ]
     if missing:
         raise SystemExit(f"{out} lacks {', '.join(missing)} when its run has exited")
 

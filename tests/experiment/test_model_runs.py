@@ -165,6 +165,15 @@ def test_list_model_prints_the_wiring(capsys):
     sensor = next(line for line in out.splitlines() if line.strip().startswith("x0 "))
     assert "joint_velocity" in sensor and "qdot / 10 rad/s" in sensor
     assert "free-floating" in out
+    # what DEP brings, and where the user's setting replaced it
+    assert main(["list", "--model", gym_model("ant"), "--rule", "dep"]) == 0
+    why = capsys.readouterr().out.splitlines()[-1]
+    assert "rule dep brings body.sensors = 'position', " in why and "set to" not in why
+    args = ["--rule", "dep", "--set", "controller.timedist=3", "--set", "body.sensors=velocity"]
+    assert main(["list", "--model", gym_model("ant"), *args]) == 0
+    why = capsys.readouterr().out.splitlines()[-1]
+    assert "body.sensors = 'position' (set to 'velocity')" in why
+    assert "controller.timedist = 2.0 (set to 3.0)" in why
 
 
 @pytest.mark.parametrize(

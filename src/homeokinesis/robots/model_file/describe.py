@@ -9,9 +9,10 @@ from homeokinesis.robots.model_file.registration import ROBOT
 from homeokinesis.robots.model_file.wiring import ModelConfig, ModelInfo, inspect_model
 
 
-def _why(config: ModelConfig, info: ModelInfo, rule: str) -> list[str]:
+def _why(config: ModelConfig, info: ModelInfo, rule: str, run: Any = None) -> list[str]:
     """Why the wiring is as it is, for ``list --model``: the choices made by kind and
-    those the rule brings (:data:`ROBOT`'s ``rule_defaults``)."""
+    those the rule brings (:data:`ROBOT`'s ``rule_defaults``), each with the value in
+    force where a setting of the run (``--set``, ``--config``) replaced it."""
     out = []
     kinds = sorted({mo.kind for mo in info.motors})
     out.append(
@@ -26,9 +27,19 @@ def _why(config: ModelConfig, info: ModelInfo, rule: str) -> list[str]:
         )
     own = ROBOT.defaults_for(rule, config)
     if own:
-        said = ", ".join(f"{k} = {v!r}" for k, v in own.items())
+        said = ", ".join(f"{k} = {v!r}{_replaced(run, k, v)}" for k, v in own.items())
         out.append(f"why: rule {rule} brings {said} (see robots/model_file/registration.py ROBOT)")
     return out
+
+
+def _replaced(run: Any, key: str, brought: Any) -> str:
+    """`` (set to V)`` where the run config ``run`` holds another value at ``key``."""
+    value = run
+    for part in key.split(".") if run is not None else ():
+        value = getattr(value, part, None)
+    if run is None or value is None or value == brought:
+        return ""
+    return f" (set to {value!r})"
 
 
 def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
@@ -85,7 +96,7 @@ def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
             f"{w.gravity:g} m/s^2; control every {run.substeps} physics steps "
             f"({run.substeps * w.timestep:g} s); rule {run.controller.rule}"
         )
-        lines += _why(config, info, run.controller.rule)
+        lines += _why(config, info, run.controller.rule, run)
     if info.kept_options:
         kept = ", ".join(f"{k}={v}" for k, v in info.kept_options)
         lines.append(f"kept from the file's options: {kept}")
