@@ -176,12 +176,20 @@ def main() -> None:
     ap.add_argument("--pictures", default=None, help="a folder for one PNG per model")
     ap.add_argument("--only", default=None, help="a comma list of model names' first words")
     ap.add_argument(
+        "--rules",
+        default=",".join(RULES),
+        help="a comma list of the rules to run (the table shows every rule's runs in --root)",
+    )
+    ap.add_argument(
         "--table-only",
         action="store_true",
         help="run nothing: the table of the runs already in --root (a run not there is "
         "left out of its row's count)",
     )
     args = ap.parse_args()
+    run_rules = args.rules.split(",")
+    if unknown := [r for r in run_rules if r not in RULES]:
+        raise SystemExit(f"--rules: unknown {', '.join(unknown)}; choose from {', '.join(RULES)}")
     a, _, b = args.seeds.partition("-")
     seeds = list(range(int(a), int(b or a) + 1))
     root = Path(args.root)
@@ -202,7 +210,7 @@ def main() -> None:
     # seed by seed, so that an interrupted measurement has every model at the first seeds
     for seed in [] if args.table_only else seeds:
         for name in names:
-            for rule in RULES:
+            for rule in run_rules:
                 out = root / f"{slug(name)}-{rule}-s{seed}-{args.steps}"
                 run(model_file(MODELS[name]), rule, seed, args.steps, out)
                 print(slug(name), rule, seed, "done", flush=True)

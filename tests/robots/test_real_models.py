@@ -270,3 +270,23 @@ def test_dep_defaults_follow_the_body_the_settings_end_with():
     assert to_go2.controller.synboost == 5.0
     mine = [*dep, ("controller.synboost", "4"), ("body.path", shared("go2"))]
     assert build_config(shared("myohand"), settings=mine).controller.synboost == 4.0
+
+
+@pytest.mark.slow
+def test_the_walker_under_the_paper_rule_moves_without_chattering(tmp_path):
+    """dm_control's walker under the paper rule went bang-bang at its defaults (a sign
+    change with a jump > 1 at 5.6-5.9 % of (step, motor) pairs, 63 % saturated): once
+    its loop ran into saturation, the prediction error grew by orders of magnitude and so
+    did the gradient. Model files now learn on ln(E + e0) (error_scaling = "log")."""
+    import json
+
+    from homeokinesis.cli import main
+
+    path = dm_suite("walker")
+    assert build_config(path).controller.error_scaling == "log"
+    out = tmp_path / "walker"
+    args = ["run", path, "--steps", "20000", "--seed", "0", "--quiet", "--out", str(out)]
+    assert main(args) == 0
+    agent = json.loads((out / "metrics.json").read_text())["agents"]["body0"]
+    assert agent["chatter_fraction"] < 0.05 and not agent["dead"]
+    assert agent["saturation_fraction_mean"] < 0.3 and agent["root_path_length"] > 50

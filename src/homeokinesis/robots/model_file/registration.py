@@ -28,10 +28,23 @@ def _model_controller() -> Any:
     # skydio_x2 21.7 %, myo_sim hand 8.9 % and legs 10.3 %, the myo elbow 7.6 %, 20 000
     # steps, seed 0); smoothed 1.2 %, 0 %, 0.2 % and 0 % (10 000 steps), and the go2
     # 3.3 % -> 0.1 %, still standing and walking.
+    # The gradient of ln(E + e0), not of E (error_scaling "log"): a body whose loop runs
+    # into saturation (dm_control's walker, torque motors sensed by their velocities)
+    # makes the prediction error jump by orders of magnitude, and with it the C updates,
+    # which kept it bang-bang (5.6-5.9 % of (step, motor) pairs flipping with a jump > 1,
+    # 63 % saturated); scaled, 1.0-1.3 % and 6-8 %, still walking 134-160 m. Over the 16
+    # models of docs/real-robots.md (20 000 steps, seeds 0-2) no cell got worse than 5 %
+    # and most moved more (go2 active 98 % instead of 85-89 %, the hopper 239-250 m
+    # instead of 157-193 m); dm_control's cheetah 101-107 m instead of 115-128 m.
     from homeokinesis.controllers import HomeokineticConfig
 
     return HomeokineticConfig(
-        init="diagonal", init_c_scale=0.1, clip_c=0.005, clip_h=0.005, s4avg=2
+        init="diagonal",
+        init_c_scale=0.1,
+        clip_c=0.005,
+        clip_h=0.005,
+        s4avg=2,
+        error_scaling="log",
     )
 
 
