@@ -195,9 +195,9 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
     _run_dir_arg(args.dir, "plot")
     write_metrics(Path(args.dir))
-    for fmt in dict.fromkeys(["svg", *args.format]):  # the report shows the SVGs
-        for p in make_plots(Path(args.dir), fmt):
-            print(p)
+    # the SVGs always (the report shows them), the figures described once for all formats
+    for p in make_plots(Path(args.dir), tuple(dict.fromkeys(["svg", *args.format]))):
+        print(p)
     print(write_report(Path(args.dir)))
     return 0
 

@@ -237,3 +237,102 @@ def test_windows_at_documented_moments():
     assert windows(t, 20)[0][0] == "early (onset at step 20)" and windows(t, 20)[1][0] == "middle"
     assert windows(t[: 2 * w], 20) == [("whole run", 0, 2 * w)]
     assert windows(t[1000:], 1400)[1][1] == 1000 + w  # never overlapping the early window
+
+
+def _absolute(d: str) -> list[tuple[int, int]]:
+    """The absolute points, in tenths of a pixel, of path data written by to_svg."""
+    out = []
+    for run in d.split("M")[1:]:
+        head, _, rest = run.partition("l")
+        x, y = (int(v) for v in head.split())
+        out.append((x, y))
+        steps = [int(v) for v in rest.split()] if rest else []
+        for dx, dy in zip(steps[::2], steps[1::2]):
+            x, y = x + dx, y + dy
+            out.append((x, y))
+    return out
+
+
+def test_a_point_far_off_scale_stays_near_the_panel_and_moves_nothing_else():
+    """DEP's normmot is 1.5e12 at step 0, outside the panel's limits: its pixel is clamped
+    (no integer overflow, no rounding carried into the points after it)."""
+    import warnings as w
+
+    from homeokinesis.analysis.figure import Figure
+    from homeokinesis.analysis.figure.svg import REACH, to_svg
+
+    for outlier in (1.5e12, 1e200, -1e300):
+        fig = Figure(6, 4)
+        (ax,) = fig.grid(1, 1, left=0.1, right=0.9, bottom=0.1, top=0.9)
+        t = np.arange(100.0)
+        y = 1 + 0.5 * np.sin(t / 5)
+        y[0] = outlier
+        ax.line(t, y, "#000000")
+        ax.ylim = (0.0, 2.0)
+        with w.catch_warnings():
+            w.simplefilter("error")  # no "invalid value encountered in cast"
+            text = to_svg(fig)
+        root = ElementTree.fromstring(text)
+        [d] = [
+            e.get("d") for e in root.iter("{http://www.w3.org/2000/svg}path") if "l" in e.get("d")
+        ]
+        pts = _absolute(d)
+        top, bottom, h = 0.1 * 400 * 10, 0.9 * 400 * 10, 0.8 * 400 * 10
+        assert all(top - REACH * h - 1 <= py <= bottom + REACH * h + 1 for _, py in pts)
+        # the second point exactly where the data put it: y 1 + 0.5 sin(0.2) of 0..2
+        expect = bottom - (1 + 0.5 * np.sin(0.2)) / 2.0 * h
+        assert abs(pts[1][1] - expect) <= 1
+
+
+def test_tick_labels_differ_for_narrow_ranges_and_overflow_has_none():
+    from homeokinesis.analysis.figure import nice_ticks
+
+    for lo, hi in ((0.499999, 0.500001), (1999900, 2000100), (1e-5, 1.0001e-5)):
+        labels = [s for _, s in nice_ticks(lo, hi, 4)]
+        assert len(labels) >= 2 and len(set(labels)) == len(labels), (lo, hi, labels)
+    assert nice_ticks(-1.7e308, 1.7e308, 4) == []
+
+
+def test_text_with_control_characters_and_markup_stays_well_formed():
+    from homeokinesis.analysis.figure import Figure
+    from homeokinesis.analysis.figure.svg import svg_size, to_svg
+
+    fig = Figure(6, 4, title='bad \x01 <&> "name"')
+    (ax,) = fig.grid(1, 1)
+    ax.line([0, 1], [0, 1], "#000000", label="a\x1fb <c>")
+    root = ElementTree.fromstring(to_svg(fig))
+    texts = ["".join(e.itertext()) for e in root.iter("{http://www.w3.org/2000/svg}text")]
+    assert 'bad ? <&> "name"' in texts and "a?b <c>" in texts
+    # an SVG of another writer: a prolog before the element, sizes in pt
+    other = (
+        '<?xml version="1.0"?>\n<svg xmlns="http://www.w3.org/2000/svg" width="72pt" height="36pt">'
+    )
+    assert svg_size(other) == (100, 50) and svg_size("not a figure") is None
+
+
+def test_a_long_legend_below_keeps_its_last_channel_and_the_onset():
+    from homeokinesis.analysis.plots import _figure6
+
+    n = 20
+    ps = np.arange(0, 6000, 10)
+    C = np.zeros((len(ps), n, n))
+    A = np.zeros((len(ps), n, n))
+    names = [f"s{i}" for i in range(n)]
+    fig = _figure6("b0", ps, C, A, 500, names, names)
+    labels = [e.label for e in fig.axes[0].legend]
+    assert labels == ["A₀,₀", "... 18 more (blue to red) ...", "A₁₉,₀", "onset (step 500)"]
+
+
+def test_the_sensors_and_motors_figure_is_as_wide_as_its_legends_need():
+    from homeokinesis.analysis.figure import legend_columns
+    from homeokinesis.analysis.plots import _sensors_motors
+
+    n = 80
+    steps = np.arange(2000)
+    x = np.zeros((len(steps), n))
+    names = [f"muscle_<&>_{i}_with_a_long_name" for i in range(n)]
+    fig = _sensors_motors("b0", steps, x, x, names, names, None)
+    W = fig.width * 100
+    ax = fig.axes[0]
+    _, widths = legend_columns(ax, W)
+    assert len(widths) == 7 and ax.box[2] * W + 0.01 * (ax.box[2] - ax.box[0]) * W + sum(widths) < W

@@ -165,6 +165,7 @@ def test_list_model_prints_the_wiring(capsys):
     sensor = next(line for line in out.splitlines() if line.strip().startswith("x0 "))
     assert "joint_velocity" in sensor and "qdot / 10 rad/s" in sensor
     assert "free-floating" in out
+    assert "why: model files start the paper rule with " in out and "error_scaling = 'log'," in out
     # what DEP brings, and where the user's setting replaced it
     assert main(["list", "--model", gym_model("ant"), "--rule", "dep"]) == 0
     why = capsys.readouterr().out.splitlines()[-1]

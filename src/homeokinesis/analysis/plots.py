@@ -29,6 +29,7 @@ from homeokinesis.analysis.figure import (
     nice_ticks,
     save,
     sub,
+    text_width,
 )
 from homeokinesis.analysis.logs import (
     agent_matrix,
@@ -60,9 +61,8 @@ FIG8_WINDOW = 5_000
 #: Most points drawn per line of a long 2-D track (every k-th row).
 MAX_POINTS = 20_000
 #: Most points per line of a long time series, drawn as a min/max envelope: 2 bins per pixel
-#: column of a 10-inch axis at DPI, which looks the same as every point and draws 5x faster.
+#: column of a 10-inch axis at 100 pixels an inch, which looks the same as every point.
 ENVELOPE_POINTS = 4_000
-DPI = 100
 #: sensors_motors.png: each window shows WINDOW_STEPS control steps at full resolution,
 #: at the run's start ("early"), around the motion onset ("onset"; the middle of the run
 #: where none is known) and at its end ("late").
@@ -81,10 +81,10 @@ START_FRACTION = 0.01
 OUTLIER_SPANS = 2.0
 
 
-def make_plots(run_dir: str | Path, fmt: str = "svg") -> list[Path]:
+def make_plots(run_dir: str | Path, fmt: str | tuple[str, ...] = "svg") -> list[Path]:
     """Write the run's figures into ``run_dir/plots/`` as ``fmt`` files (one of
-    :data:`~homeokinesis.analysis.figure.FORMATS`; "svg" by default, drawn without
-    Matplotlib).
+    :data:`~homeokinesis.analysis.figure.FORMATS`, or several; "svg" by default, drawn
+    without Matplotlib).
 
     Figures 6 and 7 need the params stream; figure 8 needs the snake observables
     (``center_x``, ``center_y``, ``altitude_max``, ``altitude_min``). A figure whose data
@@ -93,8 +93,10 @@ def make_plots(run_dir: str | Path, fmt: str = "svg") -> list[Path]:
     Returns:
         Paths of the files written.
     """
-    if fmt not in FORMATS:
-        raise ValueError(f"figure format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    formats = (fmt,) if isinstance(fmt, str) else tuple(fmt)
+    for f in formats:
+        if f not in FORMATS:
+            raise ValueError(f"figure format {f!r}: choose one of {', '.join(FORMATS)}")
     run_dir = Path(run_dir)
     meta = read_meta(run_dir)
     agents = meta.get("agents") or []
@@ -144,7 +146,7 @@ def make_plots(run_dir: str | Path, fmt: str = "svg") -> list[Path]:
     entry = _entry(first)
     if entry is not None and entry.plots is not None:
         figures.update(entry.resolve("plots")(first, run_dir, meta))
-    return [save(fig, out_dir / f"{name}.{fmt}", fmt) for name, fig in figures.items()]
+    return [save(fig, out_dir / f"{name}.{f}", f) for f in formats for name, fig in figures.items()]
 
 
 def _names(agent: dict, key: str, symbol: str, n: int) -> list[str]:
@@ -319,20 +321,21 @@ def _robust_limits(t: np.ndarray, v: np.ndarray) -> tuple[tuple[float, float] | 
 LEGEND_BELOW_COLUMNS = 7
 
 
-def _legend_below(ax: Axes, ncols: int | None = None) -> None:
-    """Put ``ax``'s legend under it (below its x label), outside the data, in at most two
-    rows; with more entries than fit, its first and last entry and how the colours run
-    between them (from blue to red with the index, see
-    :func:`~homeokinesis.analysis.figure.colour`)."""
+def _legend_below(ax: Axes, ncols: int | None = None, extra: tuple[Entry, ...] = ()) -> None:
+    """Put ``ax``'s legend under it (below its x label), outside the data, then the
+    ``extra`` entries (an onset line, say); with more channel entries than fit in two rows,
+    the first and the last channel and how the colours run between them (from blue to red
+    with the index, see :func:`~homeokinesis.analysis.figure.colour`)."""
     n = len(ax.legend)
     ax.legend_at = "below"
     if n > 2 * LEGEND_BELOW_COLUMNS:
         first, last = ax.legend[0], ax.legend[-1]
         between = Entry(f"... {n - 2} more (blue to red) ...", "none")
-        ax.legend = [first, between, last]
-        ax.legend_cols = 3
+        ax.legend = [first, between, last, *extra]
+        ax.legend_cols = len(ax.legend)
         return
-    ax.legend_cols = max(1, ncols or min(LEGEND_BELOW_COLUMNS, n))
+    ax.legend += extra
+    ax.legend_cols = max(1, ncols or min(LEGEND_BELOW_COLUMNS, len(ax.legend)))
 
 
 def _param_columns(p: str, ns: int, nm: int) -> list[str]:
@@ -405,12 +408,13 @@ def _sensors_motors(
     over the whole run, the windows shaded; legends right of the rows, with the channel
     names of meta.json."""
     wins = windows(steps, onset)
-    n_legend_cols = max(math.ceil(len(sensors) / LEGEND_ROWS), math.ceil(len(motors) / LEGEND_ROWS))
-    width = 11.5 + 1.3 * n_legend_cols
+    # the figure as wide as its legends need (their columns' widths from the names)
+    legend = max(_right_legend_width(sensors), _right_legend_width(motors)) / 100.0  # in
+    width = 11.5 + legend
     fig = Figure(
         width, 9.5, title=f"{p}: sensors and motors (above: three windows at full resolution)"
     )
-    right = 1 - (0.25 + 1.3 * n_legend_cols) / width
+    right = 1 - (0.25 + legend) / width
     rows = fig.grid(4, 1, left=0.65 / width, right=right, bottom=0.065, top=0.91, hspace=0.62)
     kinds = (
         ("sensors", x, sensors, "sensor value (robot units)"),
@@ -469,6 +473,15 @@ def _sensors_motors(
     return fig
 
 
+def _right_legend_width(labels: list[str], size: float = 8.0) -> float:
+    """Pixels a legend of ``labels`` right of a panel takes (as :func:`legend_columns`
+    lays it out: LEGEND_ROWS entries a column), its frame included."""
+    fs = size * 100 / 72.0
+    cols = [labels[k : k + LEGEND_ROWS] for k in range(0, len(labels), LEGEND_ROWS)]
+    widths = [3.5 * fs + max(text_width(s, size) for s in col) for col in cols]
+    return sum(widths) + 0.6 * fs + 12.0  # and the gap to the panel, 1 % of its width
+
+
 def _figure6(p: str, ps, C, A, onset, sensors, motors) -> Figure:
     end = FIG6_STEPS if onset is None else max(FIG6_STEPS, onset + FIG6_AFTER_ONSET)
     end = min(end, FIG6_MAX_STEPS)
@@ -486,11 +499,12 @@ def _figure6(p: str, ps, C, A, onset, sensors, motors) -> Figure:
     right.ylabel = "C₀,ⱼ (dimensionless)"
     for ax in (left, right):
         ax.title_size = 12
+        extra = ()
         if onset is not None:
             ax.add(Rule(onset, "x", "#808080", 1.0, "dotted"))
-            ax.legend.append(Entry(f"onset (step {onset})", "#808080", "dotted"))
+            extra = (Entry(f"onset (step {onset})", "#808080", "dotted"),)
         ax.xlabel = "control step"
-        _legend_below(ax)
+        _legend_below(ax, extra=extra)
     fig.notes.append(
         (
             0.5,
@@ -567,8 +581,7 @@ def _figure8(p: str, steps, sig, track_agents: list[str]) -> Figure:
         steps[rows], sig[f"{p}/altitude_min"][rows], colour(1, 10), label="min (lowest segment)"
     )
     right.add(Rule(JUMP_THRESHOLD, "y", "#000000", 1.0, "dashed"))
-    right.legend.append(Entry(f"{JUMP_THRESHOLD} m (jump)", "#000000", "dashed"))
     right.title = f"{p}: segment centre altitudes"
     right.xlabel, right.ylabel = "control step", "altitude (m)"
-    _legend_below(right, 3)
+    _legend_below(right, 3, (Entry(f"{JUMP_THRESHOLD} m (jump)", "#000000", "dashed"),))
     return fig

@@ -299,6 +299,8 @@ def _span(arrays: list[np.ndarray], margin: float) -> tuple[float, float]:
         pad = max(abs(lo) * 0.1, 0.05)
         return lo - pad, hi + pad
     pad = margin * (hi - lo)
+    if not math.isfinite(pad) or not math.isfinite(hi - lo):  # near the float maximum
+        return lo, hi
     return lo - pad, hi + pad
 
 
@@ -306,7 +308,7 @@ def nice_ticks(lo: float, hi: float, bins: int) -> list[tuple[float, str]]:
     """Round ticks within [lo, hi], at most ``bins`` intervals between the first and the
     last (steps of 1, 2, 2.5 or 5 times a power of ten, as Matplotlib's MaxNLocator), with
     labels of as many decimals as the step needs."""
-    if not (math.isfinite(lo) and math.isfinite(hi)) or hi <= lo:
+    if not (math.isfinite(lo) and math.isfinite(hi) and math.isfinite(hi - lo)) or hi <= lo:
         return []
     bins = max(1, bins)
     e = math.floor(math.log10((hi - lo) / bins)) - 1
@@ -319,13 +321,17 @@ def nice_ticks(lo: float, hi: float, bins: int) -> list[tuple[float, str]]:
     decimals = max(0, -math.floor(math.log10(step) + 1e-9))
     if round(step / 10.0 ** math.floor(math.log10(step) + 1e-9), 6) == 2.5:
         decimals += 1  # 0.25, 2.5: one more digit than the power of ten says
-    big = max(abs(lo), abs(hi)) >= 1e6 or step < 1e-4
+    top = max(abs(lo), abs(hi))
+    # large values or tiny steps in exponent form, with as many digits as the step needs
+    # (2e+06 +- 100 is 1.9999e+06 ... 2.0001e+06, never five labels "2e+06")
+    digits = max(1, math.floor(math.log10(top)) - math.floor(math.log10(step) + 1e-9) + 1)
+    big = top >= 1e6 or step < 1e-4
     out = []
     for k in range(first, last + 1):
         v = k * step
         if abs(v) < step * 1e-9:
             v = 0.0
-        out.append((v, f"{v:.3g}" if big else f"{v:.{decimals}f}"))
+        out.append((v, f"{v:.{digits}g}" if big else f"{v:.{decimals}f}"))
     return out
 
 

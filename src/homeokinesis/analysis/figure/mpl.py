@@ -85,6 +85,10 @@ def draw(fig: Figure, path: str | Path, fmt: str) -> None:
             ]
             right = ax.legend_at == "right"
             ncols, _ = legend_columns(ax, W)
+            if not right:  # Matplotlib fills columns first; the SVG's legend below, rows
+                nrows = -(-len(handles) // ncols)
+                grid = [handles[r * ncols : (r + 1) * ncols] for r in range(nrows)]
+                handles = [row[c] for c in range(ncols) for row in grid if c < len(row)]
             m.legend(
                 handles=handles,
                 loc="upper left" if right else "upper center",

@@ -6,14 +6,18 @@ a 1.4 s run (docs/speed.md); this writer needs numpy and string joins. Text is S
 (:func:`~homeokinesis.analysis.figure.text_width`).
 
 Coordinates are written in tenths of a pixel as integers, inside a group scaled by 0.1
-(shorter than decimals, and exact to 0.1 px). A line with more points than its panel has
-pixel columns keeps each column's lowest and highest point, in their order: it looks the
-same as every point (a flipping signal stays a band of its range, never a constant).
+(shorter than decimals, and exact to 0.1 px), and clamped to a few panel sizes around
+the panel first: a point far off scale (DEP's normmot of 1.5e12 at step 0, outside the
+limits) would otherwise overflow the integers, or the browser's float sums of relative
+steps would carry its rounding into every later point. A line with more points than its
+panel has pixel columns keeps each column's lowest and highest point: it looks the same
+as every point (a flipping signal stays a band of its range, never a constant).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from xml.sax.saxutils import escape
 
 import numpy as np
@@ -46,6 +50,10 @@ def _f(v: float) -> str:
     return f"{v:.1f}".rstrip("0").rstrip(".")
 
 
+#: Characters XML 1.0 does not allow (a channel name from meta.json may hold one).
+_INVALID_XML = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f]")
+
+
 def _text(
     x: float,
     y: float,
@@ -73,14 +81,12 @@ def _text(
     db = "" if baseline == "auto" else f' dominant-baseline="{baseline}"'
     out = []
     for k, line in enumerate(lines):
+        line = escape(_INVALID_XML.sub("?", line))
         out.append(
             f'<text x="{_f(x)}" y="{_f(y0 + k * 1.2 * fs)}" font-size="{_f(fs)}" '
-            f'text-anchor="{anchor}"{db} fill="{color}"{rot}{w}>{escape(line)}</text>'
+            f'text-anchor="{anchor}"{db} fill="{color}"{rot}{w}>{line}</text>'
         )
     return "".join(out)
-
-
-_width = text_width
 
 
 def _thin(px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -126,6 +132,11 @@ def _path_d(runs: list[tuple[np.ndarray, np.ndarray]], close: bool = False) -> s
     return "".join(parts)
 
 
+#: Points are clamped to this many panel sizes beyond the panel (module docstring): far
+#: enough that a line to a clamped point leaves the panel at the same angle, to the eye.
+REACH = 4.0
+
+
 class _Frame:
     """Data -> pixel transforms of one panel."""
 
@@ -139,10 +150,16 @@ class _Frame:
         self.sy = (self.y1 - self.y0) / ((yb - ya) or 1.0)
 
     def x(self, v):
-        return self.x0 + (np.asarray(v, dtype=np.float64) - self.xlim[0]) * self.sx
+        """Pixels of the data x ``v``, clamped to :data:`REACH` panel widths around it."""
+        px = self.x0 + (np.asarray(v, dtype=np.float64) - self.xlim[0]) * self.sx
+        w = REACH * (self.x1 - self.x0)
+        return np.clip(px, self.x0 - w, self.x1 + w)
 
     def y(self, v):
-        return self.y1 - (np.asarray(v, dtype=np.float64) - self.ylim[0]) * self.sy
+        """Pixels of the data y ``v`` (down from the top), clamped likewise."""
+        py = self.y1 - (np.asarray(v, dtype=np.float64) - self.ylim[0]) * self.sy
+        h = REACH * (self.y1 - self.y0)
+        return np.clip(py, self.y0 - h, self.y1 + h)
 
 
 def _stroke(color: str, width: float, dash: str | None) -> str:
@@ -183,6 +200,8 @@ def _item(it, fr: _Frame) -> str:
             f'height="{_f((fr.y1 - fr.y0) * 10)}" fill="{it.color}"{op}/>'
         )
     if isinstance(it, Rule):
+        if not math.isfinite(it.value):
+            return ""
         if it.axis == "x":
             v = float(fr.x(it.value))
             xy = (v, fr.y0, v, fr.y1)
@@ -283,7 +302,7 @@ def _panel(ax: Axes, k: int, W: float, H: float) -> str:
         y = float(fr.y(v))
         marks.append(f"M{_f(fr.x0)} {_f(y)}h{_f(-tick)}")
         out.append(_text(fr.x0 - tick - 2, y, s, ts, anchor="end", baseline="central"))
-        widest = max(widest, _width(s, ts))
+        widest = max(widest, text_width(s, ts))
     if marks:
         out.append(f'<path d="{"".join(marks)}" stroke="#000" stroke-width="0.8"/>')
     for it in ax.items:
@@ -375,12 +394,16 @@ def to_svg(fig: Figure) -> str:
 
 
 def svg_size(text: str | bytes) -> tuple[int, int] | None:
-    """(width, height) in pixels of an SVG written by :func:`to_svg`; None if not one."""
-    head = text[:400].decode("utf-8", "replace") if isinstance(text, bytes) else text[:400]
-    if not head.startswith("<svg"):
+    """(width, height) in pixels of an SVG document (its root element's width and height,
+    px or pt); None if ``text`` holds no ``<svg`` element near its start or no size."""
+    head = text[:2000].decode("utf-8", "replace") if isinstance(text, bytes) else text[:2000]
+    tag = re.search(r"<svg\b[^>]*>", head)
+    if tag is None:
         return None
-    import re
-
-    w = re.search(r'\swidth="(\d+)"', head)
-    h = re.search(r'\sheight="(\d+)"', head)
-    return (int(w.group(1)), int(h.group(1))) if w and h else None
+    size = []
+    for key in ("width", "height"):
+        m = re.search(rf'\s{key}="([0-9.]+)(px|pt)?"', tag.group(0))
+        if m is None:
+            return None
+        size.append(round(float(m.group(1)) * (DPI / 72.0 if m.group(2) == "pt" else 1.0)))
+    return size[0], size[1]

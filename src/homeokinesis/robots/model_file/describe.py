@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from homeokinesis.robots.model_file.registration import ROBOT
@@ -24,6 +25,21 @@ def _why(config: ModelConfig, info: ModelInfo, rule: str, run: Any = None) -> li
         out.append(
             "why: sensors 'auto': a position actuator's or a muscle's by position, a torque "
             "motor's (servoed or not) or a thruster's by rate"
+        )
+    if rule == "homeokinetic":  # the paper rule as model files start it
+        from homeokinesis.controllers import HomeokineticConfig
+        from homeokinesis.robots.model_file.registration import _model_controller
+
+        base, plain = _model_controller(), HomeokineticConfig()
+        keys = [f.name for f in dataclasses.fields(base)]
+        said = ", ".join(
+            f"{k} = {getattr(base, k)!r}{_replaced(run, f'controller.{k}', getattr(base, k))}"
+            for k in keys
+            if getattr(base, k) != getattr(plain, k)
+        )
+        out.append(
+            f"why: model files start the paper rule with {said} (the snake's start, its "
+            "sensors smoothed, learning on ln E: robots/model_file/registration.py)"
         )
     own = ROBOT.defaults_for(rule, config)
     if own:
