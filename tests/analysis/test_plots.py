@@ -336,3 +336,35 @@ def test_the_sensors_and_motors_figure_is_as_wide_as_its_legends_need():
     ax = fig.axes[0]
     _, widths = legend_columns(ax, W)
     assert len(widths) == 7 and ax.box[2] * W + 0.01 * (ax.box[2] - ax.box[0]) * W + sum(widths) < W
+
+
+def test_only_the_matplotlib_renderer_imports_matplotlib_and_a_run_never_does(tmp_path):
+    """Figures are drawn by our SVG writer; Matplotlib only draws PNG/PDF on demand."""
+    import ast
+    import subprocess
+    import sys
+
+    import homeokinesis
+
+    src = Path(homeokinesis.__file__).resolve().parent
+    importers = set()
+    for path in src.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
+            if any(n.split(".")[0] == "matplotlib" for n in names):
+                importers.add(path.relative_to(src).as_posix())
+    assert importers == {"analysis/figure/mpl.py"}
+    args = ["run", "snake", "--steps", "300", "--quiet", "--out", str(tmp_path / "r")]
+    code = (
+        "import sys; from homeokinesis.cli import main; "
+        f"assert main({args!r}) == 0; print('matplotlib' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
+    assert (tmp_path / "r" / "plots" / "sensors_motors.svg").is_file()

@@ -86,7 +86,7 @@ def test_cli_writes_a_run_directory(tmp_path, algo, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["explorer_actions"] + summary["policy_actions"] == 200
     assert summary["explorer_actions"] >= 50  # the warm-up
-    assert "data:image/png;base64," in (out / "report.html").read_text()
+    assert "data:image/svg+xml;base64," in (out / "report.html").read_text()
     files = json.loads((out / "manifest.json").read_text())["files"]
     assert "curves/eval.parquet" in files and "checkpoints/step-0000000200/model.zip" in files
 

@@ -1,6 +1,6 @@
 """An RL run's ``report.html`` and its learning-curve figure, made from the files on disk.
 
-One self-contained page (inline CSS, the figure as a PNG data URI, no script): the
+One self-contained page (inline CSS, the figure as an SVG data URI, no script): the
 summary, the learning curves (training episode returns, and the evaluation returns of
 the policy alone, mean ± sd per evaluation), the settings and the provenance.
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import base64
 import html
-import io
 import json
 from pathlib import Path
 from typing import Any
@@ -37,34 +36,30 @@ def eval_summary(rows: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray, np
 
 
 def curve_figure(run_dir: Path) -> bytes:
-    """The learning curves of one run as PNG bytes."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """The learning curves of one run as SVG bytes (our own writer, no Matplotlib)."""
+    from homeokinesis.analysis.figure import COLOURS, Entry, Figure
+    from homeokinesis.analysis.figure.svg import to_svg
 
     train = curves.read(run_dir / "curves" / "train.parquet")
     ev = curves.read(run_dir / "curves" / "eval.parquet")
-    fig, ax = plt.subplots(figsize=(8, 4), dpi=90)
+    fig = Figure(9.5, 4.2)
+    (ax,) = fig.grid(1, 1, left=0.09, right=0.70, bottom=0.14, top=0.95, ymargin=0.05)
+    ax.xlabel, ax.ylabel, ax.grid = "env steps", "episode return", True
     if train:
         st = np.array([r["step"] for r in train])
         ret = np.array([r["return"] for r in train])
         test = np.array([r["test"] for r in train])
-        ax.plot(st[~test], ret[~test], ".", ms=2, color="0.6", label="training episodes")
+        ax.line(st[~test], ret[~test], "#999999", marker=".", size=2.5)
+        ax.legend.append(Entry("training episodes", "#999999", marker="."))
         if test.any():
-            ax.plot(st[test], ret[test], ".", ms=3, color="tab:green", label="test episodes")
+            ax.line(st[test], ret[test], COLOURS[2], marker=".", size=3.5)
+            ax.legend.append(Entry("test episodes", COLOURS[2], marker="."))
     if ev:
         s, m, sd = eval_summary(ev)
-        ax.plot(s, m, "-o", ms=3, color="tab:blue", label="evaluation (policy alone)")
-        ax.fill_between(s, m - sd, m + sd, color="tab:blue", alpha=0.2)
-    ax.set_xlabel("env steps")
-    ax.set_ylabel("episode return")
-    ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    plt.close(fig)
-    return buf.getvalue()
+        ax.band(s, m - sd, m + sd, "#c7dcec")  # tab:blue at a fifth
+        ax.line(s, m, COLOURS[0], width=1.2, label="evaluation (policy alone), mean ± sd")
+        ax.line(s, m, COLOURS[0], marker=".", size=4)
+    return to_svg(fig).encode("utf-8")
 
 
 def _table(rows: list[tuple[str, Any]]) -> str:
@@ -84,14 +79,14 @@ def render_report(run_dir: Path) -> str:
 
     meta, summ = read_json("meta.json"), read_json("summary.json")
     config = (run_dir / "config.toml").read_text() if (run_dir / "config.toml").is_file() else ""
-    png = base64.b64encode(curve_figure(run_dir)).decode()
+    svg = base64.b64encode(curve_figure(run_dir)).decode()
     title = f"RL run: {meta.get('env', '?')} ({run_dir.name})"
     body = [
         f"<h1>{html.escape(title)}</h1>",
         "<h2>Summary</h2>",
         _table(sorted(summ.items())),
         "<h2>Learning curves</h2>",
-        f'<img alt="learning curves" src="data:image/png;base64,{png}">',
+        f'<img alt="learning curves" src="data:image/svg+xml;base64,{svg}">',
         "<p>Evaluation: the policy alone, deterministic; mean ± sd over its episodes.</p>",
         "<h2>Settings (config.toml)</h2>",
         f"<pre>{html.escape(config)}</pre>",

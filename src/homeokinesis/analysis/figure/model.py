@@ -57,8 +57,9 @@ def _hsv(h: float, s: float, v: float) -> str:
 
 @dataclass
 class Line:
-    """A polyline through (x, y), both (T,); NaN breaks it. ``dash`` "dotted" or "dashed";
-    ``marker`` "o" draws a dot at each point instead of a line."""
+    """A polyline through (x, y), both (T,); NaN breaks it. ``dash`` "dotted" or "dashed".
+    A ``marker`` draws a mark of ``size`` points at each point instead of a line: "o" a dot
+    edged in black, "." a plain dot (``alpha`` its opacity), "_" a short horizontal bar."""
 
     x: np.ndarray
     y: np.ndarray
@@ -67,6 +68,7 @@ class Line:
     dash: str | None = None
     marker: str | None = None
     size: float = 7.0
+    alpha: float = 1.0
 
 
 @dataclass
@@ -136,7 +138,7 @@ class Axes:
     ``[(position, label)]``. ``equal``: one unit as long along x as along y (the limits
     widened to fit the panel). ``legend_at`` "right" (outside, right of the panel,
     :data:`LEGEND_ROWS` entries a column) or "below" (under the x label, ``legend_cols``
-    entries a row).
+    entries a row). ``grid``: light lines at the ticks.
     """
 
     box: tuple[float, float, float, float]
@@ -160,6 +162,7 @@ class Axes:
     legend_title: str = ""
     legend_cols: int | None = None
     legend_size: float = 8.0
+    grid: bool = False
 
     def line(self, x, y, color: str, *, label: str | None = None, **kw) -> Line:
         """Add a :class:`Line` (and its legend entry, given a ``label``)."""

@@ -39,7 +39,11 @@ def draw(fig: Figure, path: str | Path, fmt: str) -> None:
         for it in ax.items:
             if isinstance(it, Line):
                 if it.marker == "o":
-                    m.plot(it.x, it.y, "o", color=it.color, ms=it.size, mec="k")
+                    m.plot(it.x, it.y, "o", color=it.color, ms=it.size, mec="k", alpha=it.alpha)
+                elif it.marker == ".":
+                    m.plot(it.x, it.y, "o", color=it.color, ms=it.size, mec="none", alpha=it.alpha)
+                elif it.marker == "_":
+                    m.plot(it.x, it.y, "_", color=it.color, ms=it.size, mew=2, alpha=it.alpha)
                 else:
                     m.plot(it.x, it.y, color=it.color, lw=it.width, ls=_LS[it.dash])
             elif isinstance(it, Band):
@@ -66,6 +70,8 @@ def draw(fig: Figure, path: str | Path, fmt: str) -> None:
         m.set_xticks([p for p, _ in xt], [s for _, s in xt])
         m.set_yticks([p for p, _ in yt], [s for _, s in yt])
         m.tick_params(labelsize=ax.tick_size)
+        if ax.grid:
+            m.grid(alpha=0.3)
         above = any(isinstance(it, Text) and it.y_axes and it.y >= 1.0 for it in ax.items)
         m.set_title(ax.title, fontsize=ax.title_size, pad=14 if above else 6)
         m.set_xlabel(ax.xlabel, fontsize=ax.label_size)
@@ -77,8 +83,8 @@ def draw(fig: Figure, path: str | Path, fmt: str) -> None:
                     [],
                     color=e.color,
                     ls="none" if e.marker else _LS[e.dash],
-                    marker=e.marker,
-                    mec="k",
+                    marker="o" if e.marker == "." else e.marker,
+                    mec="none" if e.marker == "." else "k",
                     label=e.label,
                 )
                 for e in ax.legend

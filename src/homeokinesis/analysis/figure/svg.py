@@ -171,17 +171,26 @@ def _stroke(color: str, width: float, dash: str | None) -> str:
     return s
 
 
+def _marks(it: Line, px: np.ndarray, py: np.ndarray) -> str:
+    """The marks of a line drawn as markers (:class:`Line`): one element for them all."""
+    ok = np.isfinite(px) & np.isfinite(py)
+    xs, ys = np.rint(px[ok] * 10).astype(np.int64), np.rint(py[ok] * 10).astype(np.int64)
+    size = _px(it.size) * 10
+    op = f' opacity="{it.alpha:g}"' if it.alpha < 1 else ""
+    if it.marker == "_":
+        d = "".join(f"M{a - size / 2:.0f} {b}h{size:.0f}" for a, b in zip(xs, ys))
+        return f'<path d="{d}" stroke="{it.color}" stroke-width="{_f(2 * _PT * 10)}"{op}/>'
+    edge = f' stroke="#000" stroke-width="{_f(_PT * 10)}"' if it.marker == "o" else ""
+    r = _f(size / 2)
+    dots = "".join(f'<circle cx="{a}" cy="{b}" r="{r}"/>' for a, b in zip(xs, ys))
+    return f'<g fill="{it.color}"{edge}{op}>{dots}</g>'
+
+
 def _item(it, fr: _Frame) -> str:
     if isinstance(it, Line):
         px, py = fr.x(it.x), fr.y(it.y)
-        if it.marker == "o":
-            r = _px(it.size) / 2
-            return "".join(
-                f'<circle cx="{_f(a * 10)}" cy="{_f(b * 10)}" r="{_f(r * 10)}" fill="{it.color}" '
-                f'stroke="#000" stroke-width="{_f(_PT * 10)}"/>'
-                for a, b in zip(px, py)
-                if math.isfinite(a) and math.isfinite(b)
-            )
+        if it.marker is not None:
+            return _marks(it, px, py)
         runs = [_thin(a, b) for a, b in _runs(px, py)]
         return f'<path d="{_path_d(runs)}" {_stroke(it.color, it.width, it.dash)}/>'
     if isinstance(it, Band):
@@ -263,10 +272,11 @@ def _legend(ax: Axes, fr: _Frame, W: float) -> str:
 
 
 def _handle(e: Entry, x: float, y: float, length: float) -> str:
-    if e.marker == "o":
+    if e.marker in ("o", "."):
+        edge = f' stroke="#000" stroke-width="{_f(_PT)}"' if e.marker == "o" else ""
         return (
             f'<circle cx="{_f(x + length / 2)}" cy="{_f(y)}" r="{_f(_px(3.5))}" '
-            f'fill="{e.color}" stroke="#000" stroke-width="{_f(_PT)}"/>'
+            f'fill="{e.color}"{edge}/>'
         )
     dash = ""
     if e.dash in _DASH:
@@ -282,6 +292,14 @@ def _panel(ax: Axes, k: int, W: float, H: float) -> str:
         f'width="{_f((fr.x1 - fr.x0) * 10)}" height="{_f((fr.y1 - fr.y0) * 10)}"/></clipPath>',
         f'<g transform="scale(0.1)" clip-path="url(#c{k})">',
     ]
+    if ax.grid:  # light lines at the ticks, under everything
+        xt = [round(float(fr.x(v)) * 10) for v, _ in ax.ticks(fr.xlim, "x")]
+        yt = [round(float(fr.y(v)) * 10) for v, _ in ax.ticks(fr.ylim, "y")]
+        h, w = round((fr.y1 - fr.y0) * 10), round((fr.x1 - fr.x0) * 10)
+        d = "".join(f"M{x} {round(fr.y0 * 10)}v{h}" for x in xt)
+        d += "".join(f"M{round(fr.x0 * 10)} {y}h{w}" for y in yt)
+        if d:
+            out.append(f'<path d="{d}" stroke="#000" stroke-opacity="0.15" stroke-width="8"/>')
     order = (Span, Band, Line, Rule)  # shading under data, rules over it
     for kind in order:
         out += [_item(it, fr) for it in ax.items if isinstance(it, kind)]

@@ -34,7 +34,6 @@ from homeokinesis.analysis.report.run_page import (
     write_report,
 )
 from homeokinesis.analysis.report.sweep_page import (
-    SWEEP_DPI,
     SweepRun,
     flatten_config,
     is_sweep_dir,
@@ -52,7 +51,6 @@ __all__ = [
     "MAX_LIST_ITEMS",
     "NO_DEFINITION",
     "REPORT_NAME",
-    "SWEEP_DPI",
     "SweepRun",
     "flatten",
     "flatten_config",

@@ -8,7 +8,6 @@ varies (matplotlib, imported there only).
 from __future__ import annotations
 
 import dataclasses
-import io
 import json
 import math
 import re
@@ -37,9 +36,6 @@ from homeokinesis.analysis.report.html import (
 from homeokinesis.analysis.report.reading import _read_json, _read_toml, metric_sections
 from homeokinesis.analysis.report.run_page import write_report
 from homeokinesis.errors import HomeokinesisError
-
-#: Resolution of the sweep's metric-against-setting figures, dots per inch.
-SWEEP_DPI = 80
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,9 +166,10 @@ def _grid_table(runs: list[SweepRun], shown: list[str], metrics: list[str]) -> s
 
 
 def _sweep_figure(setting: str, runs: list[SweepRun], metrics: list[str]) -> bytes:
-    """PNG bytes: each metric against ``setting``, a point per run, the mean per value."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    """SVG bytes: each metric against ``setting``, a point per run, the mean per value
+    (a black bar, the means joined)."""
+    from homeokinesis.analysis.figure import COLOURS, Figure, Text
+    from homeokinesis.analysis.figure.svg import to_svg
 
     raw = [r.settings.get(setting) for r in runs]
     numeric = all(_is_number(v) for v in raw)
@@ -185,48 +182,48 @@ def _sweep_figure(setting: str, runs: list[SweepRun], metrics: list[str]) -> byt
     ncols = min(3, len(metrics))
     nrows = math.ceil(len(metrics) / ncols)
     width, height = 4.2 * ncols, 3.0 * nrows
-    fig = Figure(figsize=(width, height), dpi=SWEEP_DPI)
-    # fixed margins: constrained layout would double the time to draw
-    fig.subplots_adjust(
+    fig = Figure(width, height)
+    panels = fig.grid(
+        nrows,
+        ncols,
         left=0.75 / width,
         right=1 - 0.15 / width,
         bottom=0.6 / height,
         top=1 - 0.35 / height,
         wspace=0.35,
         hspace=0.45 * 3.0 / 2.3,
+        title_size=9,
+        label_size=8,
+        tick_size=8,
+        xbins=4,
+        xmargin=0.08,
+        grid=True,
     )
-    FigureCanvasAgg(fig)
-    for k, name in enumerate(metrics):
-        ax = fig.add_subplot(nrows, ncols, k + 1)
+    fig.axes = panels[: len(metrics)]
+    for ax, name in zip(panels, metrics):
         pts = [
             (x, float(r.metrics[name]))
             for x, r in zip(xs, runs)
             if _is_number(r.metrics.get(name)) and math.isfinite(r.metrics[name])
         ]
         if pts:
-            ax.scatter(*zip(*pts), s=22, alpha=0.7, color="C0", label="run")
+            px, py = zip(*pts)
+            ax.line(px, py, COLOURS[0], marker=".", size=5.5, alpha=0.7)
             groups: dict[float, list[float]] = {}
             for x, y in pts:
                 groups.setdefault(x, []).append(y)
             gx = sorted(groups)
             gy = [sum(groups[x]) / len(groups[x]) for x in gx]
-            ax.plot(gx, gy, color="k", lw=0.8, marker="_", ms=16, mew=2, label="mean")
+            ax.line(gx, gy, "#000000", width=0.8)
+            ax.line(gx, gy, "#000000", marker="_", size=16)
         else:
-            ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
+            ax.xlim, ax.ylim = (0.0, 1.0), (0.0, 1.0)
+            ax.add(Text(0.5, 0.5, "no values", 9, "center", "center"))
         if labels is not None:
-            ax.set_xticks(range(len(labels)), labels, rotation=20, fontsize=8)
-        ax.set_title(name, fontsize=9)
-        ax.set_xlabel(setting, fontsize=8)
-        ax.tick_params(labelsize=8)
-        # at most 4 intervals an axis: ticks are most of the time to draw (1.0 s -> 0.6 s
-        # for 12 panels, measured), and a small panel needs no more
-        ax.locator_params(nbins=4)
-        ax.grid(alpha=0.3)
-        if k == 0 and pts:
-            ax.legend(fontsize=7)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=SWEEP_DPI)
-    return buf.getvalue()
+            ax.xticks = [(float(i), str(v)) for i, v in enumerate(labels)]
+            ax.xlim = (-0.5, len(labels) - 0.5)
+        ax.title, ax.xlabel = name, setting
+    return to_svg(fig).encode("utf-8")
 
 
 def render_sweep_report(sweep_dir: str | Path) -> str:
