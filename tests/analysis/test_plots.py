@@ -282,6 +282,13 @@ def test_a_point_far_off_scale_stays_near_the_panel_and_moves_nothing_else():
         # the second point exactly where the data put it: y 1 + 0.5 sin(0.2) of 0..2
         expect = bottom - (1 + 0.5 * np.sin(0.2)) / 2.0 * h
         assert abs(pts[1][1] - expect) <= 1
+    # an infinite value is not off scale but no value: it breaks the line, as NaN does
+    fig = Figure(6, 4)
+    (ax,) = fig.grid(1, 1)
+    ax.line(np.arange(5.0), [0.0, 1.0, np.inf, 2.0, 3.0], "#000000")
+    root = ElementTree.fromstring(to_svg(fig))
+    [d] = [e.get("d") for e in root.iter("{http://www.w3.org/2000/svg}path") if "l" in e.get("d")]
+    assert d.count("M") == 2
 
 
 def test_tick_labels_differ_for_narrow_ranges_and_overflow_has_none():

@@ -17,6 +17,7 @@ import numpy as np
 
 from homeokinesis.analysis.cache import read_columns
 from homeokinesis.analysis.figure import (
+    DPI,
     FORMATS,
     LEGEND_ROWS,
     Axes,
@@ -27,9 +28,9 @@ from homeokinesis.analysis.figure import (
     Text,
     colour,
     nice_ticks,
+    right_legend_width,
     save,
     sub,
-    text_width,
 )
 from homeokinesis.analysis.logs import (
     agent_matrix,
@@ -245,7 +246,6 @@ def _parameters(p: str, par: dict[str, np.ndarray]) -> Figure:
         title = f"{name} ({len(cols)} entries; {what})"
         ax.title = f"{title}\n{note}" if note else title
         ax.xlabel, ax.ylabel = "control step", f"{name} entries"
-        ax.legend_size = 8
     return fig
 
 
@@ -409,7 +409,8 @@ def _sensors_motors(
     names of meta.json."""
     wins = windows(steps, onset)
     # the figure as wide as its legends need (their columns' widths from the names)
-    legend = max(_right_legend_width(sensors), _right_legend_width(motors)) / 100.0  # in
+    # inches, with the gap to the panel (1 % of its width)
+    legend = (max(right_legend_width(sensors), right_legend_width(motors)) + 12.0) / DPI
     width = 11.5 + legend
     fig = Figure(
         width, 9.5, title=f"{p}: sensors and motors (above: three windows at full resolution)"
@@ -471,15 +472,6 @@ def _sensors_motors(
         if len(steps):
             ax.xlim = (float(steps[0]), float(steps[-1]))
     return fig
-
-
-def _right_legend_width(labels: list[str], size: float = 8.0) -> float:
-    """Pixels a legend of ``labels`` right of a panel takes (as :func:`legend_columns`
-    lays it out: LEGEND_ROWS entries a column), its frame included."""
-    fs = size * 100 / 72.0
-    cols = [labels[k : k + LEGEND_ROWS] for k in range(0, len(labels), LEGEND_ROWS)]
-    widths = [3.5 * fs + max(text_width(s, size) for s in col) for col in cols]
-    return sum(widths) + 0.6 * fs + 12.0  # and the gap to the panel, 1 % of its width
 
 
 def _figure6(p: str, ps, C, A, onset, sensors, motors) -> Figure:

@@ -260,6 +260,23 @@ def text_width(s: str, size: float) -> float:
     return longest * CHAR_WIDTH * size * DPI / 72.0
 
 
+def _column_width(labels: list[str], size: float) -> float:
+    """Pixels a legend column of ``labels`` at ``size`` points takes: handle, gap, text."""
+    fs = size * DPI / 72.0
+    return 3.5 * fs + max((text_width(s, size) for s in labels), default=0)
+
+
+#: A legend's frame adds this many font sizes to its columns' widths (both sides).
+LEGEND_PAD = 0.6
+
+
+def right_legend_width(labels: list[str], size: float = 8.0) -> float:
+    """Pixels a legend of ``labels`` right of a panel takes, laid out as
+    :func:`legend_columns` lays it (:data:`LEGEND_ROWS` entries a column), with its frame."""
+    cols = [labels[k : k + LEGEND_ROWS] for k in range(0, len(labels), LEGEND_ROWS)]
+    return sum(_column_width(c, size) for c in cols) + LEGEND_PAD * size * DPI / 72.0
+
+
 def legend_columns(ax: Axes, W: float) -> tuple[int, list[float]]:
     """Columns of ``ax``'s legend in a figure W pixels wide, and each column's width (px):
     on the right, :data:`LEGEND_ROWS` entries a column; below, ``legend_cols`` a row, fewer
@@ -267,7 +284,6 @@ def legend_columns(ax: Axes, W: float) -> tuple[int, list[float]]:
     n = len(ax.legend)
     if not n:
         return 0, []
-    fs = ax.legend_size * DPI / 72.0
     if ax.legend_at == "right":
         ncols = max(1, math.ceil(n / LEGEND_ROWS))
     else:
@@ -282,9 +298,7 @@ def legend_columns(ax: Axes, W: float) -> tuple[int, list[float]]:
                 if ax.legend_at == "right"
                 else (ax.legend[c::ncols])
             )
-            widths.append(
-                3.5 * fs + max((text_width(e.label, ax.legend_size) for e in col), default=0)
-            )
+            widths.append(_column_width([e.label for e in col], ax.legend_size))
         if ax.legend_at == "right" or ncols == 1 or sum(widths) <= panel:
             return ncols, widths
         ncols -= 1

@@ -24,6 +24,7 @@ import numpy as np
 
 from homeokinesis.analysis.figure.model import (
     DPI,
+    LEGEND_PAD,
     Axes,
     Band,
     Entry,
@@ -107,13 +108,18 @@ def _thin(px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return xs, ys
 
 
+def _stretches(*arrays: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) of each stretch of rows where all ``arrays`` are finite."""
+    ok = np.logical_and.reduce([np.isfinite(a) for a in arrays])
+    if ok.all():
+        return [(0, len(ok))]
+    edges = np.flatnonzero(np.diff(np.r_[False, ok, False].astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
 def _runs(px: np.ndarray, py: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
     """The stretches of finite points of a line (NaN and inf break it)."""
-    ok = np.isfinite(px) & np.isfinite(py)
-    if ok.all():
-        return [(px, py)]
-    edges = np.flatnonzero(np.diff(np.r_[False, ok, False].astype(np.int8)))
-    return [(px[a:b], py[a:b]) for a, b in zip(edges[::2], edges[1::2])]
+    return [(px[a:b], py[a:b]) for a, b in _stretches(px, py)]
 
 
 def _path_d(runs: list[tuple[np.ndarray, np.ndarray]], close: bool = False) -> str:
@@ -137,6 +143,14 @@ def _path_d(runs: list[tuple[np.ndarray, np.ndarray]], close: bool = False) -> s
 REACH = 4.0
 
 
+def _clamp(p: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    """Pixels ``p`` within :data:`REACH` spans ``hi - lo`` of [lo, hi]; a non-finite value
+    (which breaks a line) stays non-finite."""
+    reach = REACH * (hi - lo)
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(p), np.clip(p, lo - reach, hi + reach), np.nan)
+
+
 class _Frame:
     """Data -> pixel transforms of one panel."""
 
@@ -152,14 +166,12 @@ class _Frame:
     def x(self, v):
         """Pixels of the data x ``v``, clamped to :data:`REACH` panel widths around it."""
         px = self.x0 + (np.asarray(v, dtype=np.float64) - self.xlim[0]) * self.sx
-        w = REACH * (self.x1 - self.x0)
-        return np.clip(px, self.x0 - w, self.x1 + w)
+        return _clamp(px, self.x0, self.x1)
 
     def y(self, v):
         """Pixels of the data y ``v`` (down from the top), clamped likewise."""
         py = self.y1 - (np.asarray(v, dtype=np.float64) - self.ylim[0]) * self.sy
-        h = REACH * (self.y1 - self.y0)
-        return np.clip(py, self.y0 - h, self.y1 + h)
+        return _clamp(py, self.y0, self.y1)
 
 
 def _stroke(color: str, width: float, dash: str | None) -> str:
@@ -196,7 +208,7 @@ def _item(it, fr: _Frame) -> str:
     if isinstance(it, Band):
         px, lo, hi = fr.x(it.x), fr.y(it.lo), fr.y(it.hi)
         polys = []
-        for a, b in zip(*_finite_edges(px, lo, hi)):
+        for a, b in _stretches(px, lo, hi):
             xs = np.concatenate((px[a:b], px[a:b][::-1]))
             ys = np.concatenate((hi[a:b], lo[a:b][::-1]))
             polys.append((xs, ys))
@@ -222,12 +234,6 @@ def _item(it, fr: _Frame) -> str:
     return ""
 
 
-def _finite_edges(px, lo, hi):
-    ok = np.isfinite(px) & np.isfinite(lo) & np.isfinite(hi)
-    edges = np.flatnonzero(np.diff(np.r_[False, ok, False].astype(np.int8)))
-    return edges[::2], edges[1::2]
-
-
 def _legend(ax: Axes, fr: _Frame, W: float) -> str:
     entries = ax.legend
     if not entries:
@@ -239,8 +245,8 @@ def _legend(ax: Axes, fr: _Frame, W: float) -> str:
     nrows = math.ceil(len(entries) / ncols)
     starts = np.concatenate(([0.0], np.cumsum(widths)))
     title_h = row_h if ax.legend_title else 0.0
-    width = float(starts[-1]) + 0.6 * fs
-    height = nrows * row_h + title_h + 0.6 * fs
+    width = float(starts[-1]) + LEGEND_PAD * fs
+    height = nrows * row_h + title_h + LEGEND_PAD * fs
     if ax.legend_at == "right":
         left, top = fr.x1 + 0.01 * (fr.x1 - fr.x0), fr.y0
     else:
