@@ -430,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Self-organising robot control by the homeokinetic rule (Der et al. 2006).",
     )
     from homeokinesis._version import __version__
+    from homeokinesis.analysis.figure import FORMATS as FIGURE_FORMATS
 
     p.add_argument("--version", action="version", version=f"homeokinesis {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
@@ -477,7 +478,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--format",
         action="append",
         default=[],
-        choices=("svg", "png", "pdf"),
+        choices=FIGURE_FORMATS,
         help="also write the figures in this format, through Matplotlib (repeatable; "
         "the SVGs, which runs and the report use, are always written)",
     )

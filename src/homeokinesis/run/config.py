@@ -361,6 +361,31 @@ def set_setting(cfg: RunConfig, key: str, value: Any) -> RunConfig:
     return _replace_body(cfg, rest, value)
 
 
+def canonical_key(key: str) -> str:
+    """A setting's path with the robot's alias resolved (``snake.x`` is ``body.x``)."""
+    head, _, rest = key.partition(".")
+    return f"body.{rest}" if rest and head != "body" and head in robots() else key
+
+
+def setting_value(cfg: RunConfig, key: str) -> Any:
+    """The effective value of the dotted setting ``key`` in ``cfg`` (tuples as lists)."""
+    value: Any = cfg
+    for part in canonical_key(key).split("."):
+        if dataclasses.is_dataclass(value):
+            value = getattr(value, part)
+        elif isinstance(value, Mapping):
+            value = value[part]
+        else:
+            value = value[int(part)]
+    return to_mapping(value) if dataclasses.is_dataclass(value) else _plain(value)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple | list):
+        return [_plain(v) for v in value]
+    return value
+
+
 def build_config(
     name: str,
     *,

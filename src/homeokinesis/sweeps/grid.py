@@ -18,7 +18,7 @@ from typing import Any
 
 from homeokinesis.config import to_mapping
 from homeokinesis.errors import ConfigError
-from homeokinesis.run.config import RunConfig, build_config
+from homeokinesis.run.config import RunConfig, build_config, canonical_key, setting_value
 
 _SAFE = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._+-")
 
@@ -153,33 +153,6 @@ def sweep_options(
 
     walk(table.get("grid", {}), "")
     return rest, seeds, grid
-
-
-def canonical_key(key: str) -> str:
-    """A setting's path with the robot's alias resolved (``snake.x`` is ``body.x``)."""
-    from homeokinesis.worlds.registry import robots
-
-    head, _, rest = key.partition(".")
-    return f"body.{rest}" if rest and head != "body" and head in robots() else key
-
-
-def setting_value(cfg: RunConfig, key: str) -> Any:
-    """The effective value of the dotted setting ``key`` in ``cfg`` (tuples as lists)."""
-    value: Any = cfg
-    for part in canonical_key(key).split("."):
-        if dataclasses.is_dataclass(value):
-            value = getattr(value, part)
-        elif isinstance(value, Mapping):
-            value = value[part]
-        else:
-            value = value[int(part)]
-    return to_mapping(value) if dataclasses.is_dataclass(value) else _plain(value)
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, tuple | list):
-        return [_plain(v) for v in value]
-    return value
 
 
 def _name_part(value: Any) -> str:

@@ -50,12 +50,12 @@ def _why(config: ModelConfig, info: ModelInfo, rule: str, run: Any = None) -> li
 
 def _replaced(run: Any, key: str, brought: Any) -> str:
     """`` (set to V)`` where the run config ``run`` holds another value at ``key``."""
-    value = run
-    for part in key.split(".") if run is not None else ():
-        value = getattr(value, part, None)
-    if run is None or value is None or value == brought:
+    from homeokinesis.run.config import setting_value
+
+    if run is None:
         return ""
-    return f" (set to {value!r})"
+    value = setting_value(run, key)
+    return "" if value == brought else f" (set to {value!r})"
 
 
 def describe_wiring(config: ModelConfig, run: Any = None) -> list[str]:
